@@ -1,0 +1,1 @@
+"""Analysis of gear-dynamics samples: sweeps, Poincare maps, contact events, spectra."""

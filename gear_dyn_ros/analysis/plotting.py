@@ -1,0 +1,139 @@
+"""
+Plots of sweeps and single-frequency runs; every function draws on a given matplotlib ``ax``.
+
+This is the only analysis module that imports matplotlib (the Agg backend: files, no
+screen).  Colours follow the paper's Fig. 22: up sweep red, down sweep black.
+"""
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use('Agg')
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+COLOURS = {'up': 'tab:red', 'down': 'black'}
+LABELS = {'up': 'sweep up', 'down': 'sweep down'}
+DTE_LABEL = r'$\bar\lambda$ (DTE / b)'
+
+
+def bifurcation(ax, results, marker_size=0.6):
+    """Bifurcation diagram of the Poincare maps: every recorded point against W."""
+    for d in ('up', 'down'):
+        r = results.get(d)
+        if r is None or r.omega.size == 0:
+            continue
+        n = r.poincare.shape[1]
+        ax.plot(np.repeat(r.omega, n), r.poincare[:, :, 0].ravel(), linestyle='none',
+                marker='.', markersize=marker_size, color=COLOURS[d], label=LABELS[d],
+                alpha=0.8 if d == 'up' else 0.6, rasterized=True)
+    ax.set_xlabel(r'$W = \omega_m / \omega_n$')
+    ax.set_ylabel(DTE_LABEL + ' at the Poincare phase')
+    ax.axhline(1.0, color='0.6', lw=0.6, ls='--')
+    ax.axhline(-1.0, color='0.6', lw=0.6, ls='--')
+    ax.legend(loc='upper right', markerscale=12)
+    ax.set_title('Bifurcation diagram of Poincare maps')
+
+
+def amplitude_frequency(ax, results):
+    """Max, min and RMS of lambda bar against W for each sweep direction."""
+    for d in ('up', 'down'):
+        r = results.get(d)
+        if r is None or r.omega.size == 0:
+            continue
+        style = {'color': COLOURS[d], 'lw': 0.9}
+        ax.plot(r.omega, r.stats['dte_max'], label=f'{LABELS[d]}: max, min', **style)
+        ax.plot(r.omega, r.stats['dte_min'], **style)
+        ax.plot(r.omega, r.stats['dte_rms'], ls=':', label=f'{LABELS[d]}: RMS', **style)
+    ax.axhline(1.0, color='0.6', lw=0.6, ls='--')
+    ax.axhline(-1.0, color='0.6', lw=0.6, ls='--')
+    ax.set_xlabel(r'$W = \omega_m / \omega_n$')
+    ax.set_ylabel(DTE_LABEL)
+    ax.legend(loc='upper right', fontsize='small')
+    ax.set_title('Amplitude-frequency diagram')
+
+
+def time_history(ax, samples, periods=None):
+    """lambda bar against time (in mesh periods), shading separation and backside contact."""
+    t = (samples.tau - samples.tau[0]) * samples.omega / (2 * np.pi)
+    ax.plot(t, samples.dte, color='tab:blue', lw=0.8)
+    for state, colour in ((0, 'tab:orange'), (-1, 'tab:red')):
+        mask = samples.contact == state
+        if mask.any():
+            ax.fill_between(t, 0, 1, where=mask, transform=ax.get_xaxis_transform(),
+                            color=colour, alpha=0.15, lw=0,
+                            label='separation' if state == 0 else 'backside contact')
+    ax.set_xlabel('time (mesh periods)')
+    ax.set_ylabel(DTE_LABEL)
+    if periods:
+        ax.set_xlim(max(0.0, t[-1] - periods), t[-1])
+    if (samples.contact != 1).any():
+        ax.legend(loc='upper right', fontsize='small')
+    ax.set_title(f'Time history, W = {samples.omega:.4g}')
+
+
+def phase_portrait(ax, samples, poincare=None):
+    """lambda bar' against lambda bar, with the Poincare points on top."""
+    ax.plot(samples.dte, samples.dte_rate, color='tab:blue', lw=0.5)
+    if poincare is not None and len(poincare):
+        ax.plot(poincare[:, 0], poincare[:, 1], 'o', color='tab:red', ms=3,
+                label='Poincare points')
+        ax.legend(loc='upper right', fontsize='small')
+    ax.set_xlabel(DTE_LABEL)
+    ax.set_ylabel(r"$\bar\lambda'$")
+    ax.set_title('Phase portrait')
+
+
+def poincare_map(ax, poincare, omega):
+    """The Poincare section (lambda bar, lambda bar')."""
+    ax.plot(poincare[:, 0], poincare[:, 1], '.', color='black', ms=3)
+    ax.set_xlabel(DTE_LABEL)
+    ax.set_ylabel(r"$\bar\lambda'$")
+    ax.set_title(f'Poincare map, W = {omega:.4g}')
+
+
+def spectrum(ax, order, amplitude):
+    """Amplitude spectrum of lambda bar against mesh order (log scale)."""
+    keep = order > 0
+    ax.semilogy(order[keep], np.maximum(amplitude[keep], 1e-16), color='tab:blue', lw=0.8)
+    ax.set_xlabel('frequency / mesh frequency (order)')
+    ax.set_ylabel('amplitude of ' + DTE_LABEL)
+    ax.set_xlim(0, min(order.max() if order.size else 1, 8))
+    ax.set_title('Spectrum')
+
+
+def _save(fig, path):
+    fig.tight_layout()
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+    return Path(path)
+
+
+def save_sweep_plots(results, out_dir, title=''):
+    """Write ``bifurcation.png`` and ``amplitude_frequency.png``; returns their paths."""
+    out = Path(out_dir)
+    paths = []
+    for name, draw in (('bifurcation', bifurcation), ('amplitude_frequency',
+                                                      amplitude_frequency)):
+        fig, ax = plt.subplots(figsize=(9, 5))
+        draw(ax, results)
+        if title:
+            fig.suptitle(title, fontsize='small')
+        paths.append(_save(fig, out / f'{name}.png'))
+    return paths
+
+
+def save_simulation_plots(samples, poincare, order, amplitude, out_dir, periods=20):
+    """Write time history, phase portrait, Poincare map and spectrum PNGs."""
+    out = Path(out_dir)
+    paths = []
+    for name, draw in (
+            ('time_history', lambda ax: time_history(ax, samples, periods)),
+            ('phase_portrait', lambda ax: phase_portrait(ax, samples, poincare)),
+            ('poincare_map', lambda ax: poincare_map(ax, poincare, samples.omega)),
+            ('spectrum', lambda ax: spectrum(ax, order, amplitude))):
+        fig, ax = plt.subplots(figsize=(7, 4.5))
+        draw(ax)
+        paths.append(_save(fig, out / f'{name}.png'))
+    return paths

@@ -1,0 +1,233 @@
+"""
+Up and down frequency sweeps with continuation, run in parallel processes.
+
+Each frequency starts from the end state of the previous one (the first from the static
+equilibrium), integrates ``transient`` mesh periods without recording and ``record`` mesh
+periods recording the Poincare points and the statistics of lambda bar.  Sweeping the same
+range up and down follows the coexisting branches from both sides (hysteresis).
+"""
+
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+import multiprocessing
+import os
+import queue as queue_mod
+import sys
+import time
+
+import numpy as np
+
+from .poincare import response_period
+from ..engine.solver import GearSolver
+from ..params import ConfigError, SOLVER
+
+STAT_COLUMNS = ('dte_min', 'dte_max', 'dte_mean', 'dte_rms', 'dte_std', 'frac_drive',
+                'frac_separation', 'frac_backside', 'switches', 'period')
+DIRECTIONS = ('up', 'down')
+
+
+@dataclass
+class SweepResult:
+    """
+    One sweep direction: per frequency the Poincare points and the statistics.
+
+    ``poincare`` is (n_omega, record, 2) of (lambda bar, lambda bar'); ``stats`` maps each
+    of :data:`STAT_COLUMNS` to an (n_omega,) array.  ``status`` is 'complete' or 'partial'
+    (with ``message`` saying why; the frequencies done are kept).
+    """
+
+    direction: str
+    omega: np.ndarray
+    poincare: np.ndarray
+    stats: dict
+    status: str = 'complete'
+    message: str = ''
+    elapsed_s: float = 0.0
+    label: str = ''
+    extra: dict = field(default_factory=dict)
+
+    def __len__(self):
+        return self.omega.size
+
+
+def omega_grid(start, stop, step):
+    """Frequencies start, start + step, ..., stop (inclusive within round-off), ascending."""
+    for name, v in (('start', start), ('stop', stop), ('step', step)):
+        if not np.isfinite(v) or v <= 0:
+            raise ConfigError(f'--omega {name}: invalid value {v!r}; allowed: a finite number '
+                              '> 0')
+    if stop < start:
+        raise ConfigError(f'--omega: stop {stop!r} is below start {start!r}')
+    n = int(np.floor((stop - start) / step + 1e-9)) + 1
+    if n > 1_000_000:
+        raise ConfigError(f'--omega: {n} frequencies; allowed: at most 1000000')
+    return start + step * np.arange(n)
+
+
+def solver_options(settings):
+    """Validated solver settings (defaults filled) from a partial mapping."""
+    out = {k: s.default for k, s in SOLVER.items()}
+    for k, v in settings.items():
+        if k not in SOLVER:
+            raise ConfigError(f'{k}: unknown solver setting; allowed: ' + ', '.join(SOLVER))
+        out[k] = SOLVER[k].validate(v)
+    return out
+
+
+def run_sweep(model, omegas, direction='up', settings=None, samples_per_mesh=32,
+              progress=None, label=''):
+    """
+    Sweep ``omegas`` in the given direction with continuation.
+
+    Parameters
+    ----------
+    model : :class:`gear_dyn_ros.model.Dimensionless`.
+    omegas : frequencies W; sorted ascending for 'up' and descending for 'down'.
+    settings : solver settings (see :data:`gear_dyn_ros.params.SOLVER`).
+    samples_per_mesh : phase-grid resolution (RK4 steps are a multiple of it).
+    progress : callable called with 1 after each frequency, or None.
+    """
+    if direction not in DIRECTIONS:
+        raise ConfigError(f'direction: invalid value {direction!r}; allowed: up, down')
+    opts = solver_options(settings or {})
+    omegas = np.sort(np.asarray(omegas, dtype=float))
+    if direction == 'down':
+        omegas = omegas[::-1]
+    n, rec = omegas.size, opts['record']
+    poincare = np.full((n, rec, 2), np.nan)
+    stats = {c: np.full(n, np.nan) for c in STAT_COLUMNS}
+    solver_kw = {k: opts[k] for k in ('steps_per_natural_period', 'min_steps_per_mesh',
+                                      'rtol', 'atol', 'poincare_phase')}
+    t0 = time.perf_counter()
+    status, message, done = 'complete', '', 0
+    solver = None
+    for i, w in enumerate(omegas):
+        try:
+            if solver is None:
+                solver = GearSolver(model, float(w), samples_per_mesh, opts['method'],
+                                    **solver_kw)
+            else:
+                solver.set_omega(float(w))
+            solver.skip(opts['transient'])
+            points, st, _ = solver.record(rec)
+        except (FloatingPointError, ConfigError) as exc:
+            status, message = 'partial', f'stopped at omega = {w:.6g}: {exc}'
+            break
+        poincare[i, :points.shape[0]] = points
+        for c in STAT_COLUMNS[:-1]:
+            stats[c][i] = getattr(st, c)
+        stats['period'][i] = response_period(points, opts['period_max'], opts['period_tol'])
+        done = i + 1
+        if progress is not None:
+            progress(1)
+    return SweepResult(direction, omegas[:done], poincare[:done],
+                       {c: v[:done] for c, v in stats.items()}, status, message,
+                       time.perf_counter() - t0, label)
+
+
+_QUEUE = None
+
+
+def _init_worker(q):
+    global _QUEUE
+    _QUEUE = q
+
+
+def _report(n):
+    if _QUEUE is not None:
+        _QUEUE.put(n)
+
+
+def _task(args):
+    return run_sweep(*args, progress=_report)
+
+
+class Progress:
+    """A one-line progress bar on stderr (silent unless enabled)."""
+
+    def __init__(self, total, enabled, width=30):
+        self.total = max(total, 1)
+        self.enabled = enabled
+        self.width = width
+        self.done = 0
+        self.t0 = time.perf_counter()
+
+    def add(self, n):
+        """Count n more frequencies done and redraw."""
+        self.done += n
+        if self.enabled:
+            frac = self.done / self.total
+            bar = '#' * int(frac * self.width)
+            rate = self.done / max(time.perf_counter() - self.t0, 1e-9)
+            sys.stderr.write(f'\r[{bar:<{self.width}}] {self.done}/{self.total} '
+                             f'frequencies ({rate:.0f}/s)')
+            sys.stderr.flush()
+
+    def close(self):
+        """End the line."""
+        if self.enabled:
+            sys.stderr.write('\n')
+            sys.stderr.flush()
+
+
+def run_tasks(tasks, workers=None, progress=False):
+    """
+    Run sweep tasks (tuples of :func:`run_sweep` arguments) in parallel processes.
+
+    Returns the :class:`SweepResult` list in task order.  With one worker (or one task)
+    everything runs in this process.
+    """
+    total = sum(len(t[1]) for t in tasks)
+    bar = Progress(total, progress)
+    workers = min(workers or os.cpu_count() or 1, len(tasks))
+    if workers <= 1:
+        results = [run_sweep(*t, progress=bar.add) for t in tasks]
+        bar.close()
+        return results
+    ctx = multiprocessing.get_context('fork' if 'fork' in
+                                      multiprocessing.get_all_start_methods() else 'spawn')
+    q = ctx.Queue()
+    with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker,
+                             initargs=(q,)) as pool:
+        futures = [pool.submit(_task, t) for t in tasks]
+        while not all(f.done() for f in futures):
+            try:
+                bar.add(q.get(timeout=0.1))
+            except queue_mod.Empty:
+                pass
+        results = [f.result() for f in futures]
+    while True:
+        try:
+            bar.add(q.get_nowait())
+        except queue_mod.Empty:
+            break
+    bar.close()
+    return results
+
+
+def sweep(model, omegas, directions=DIRECTIONS, settings=None, samples_per_mesh=32,
+          workers=None, progress=False, label=''):
+    """Up and/or down sweeps of one model in parallel; returns {direction: SweepResult}."""
+    tasks = [(model, omegas, d, settings, samples_per_mesh) for d in directions]
+    results = run_tasks(tasks, workers, progress)
+    for r in results:
+        r.label = label
+    return {r.direction: r for r in results}
+
+
+def sweep_grid(models, omegas, directions=DIRECTIONS, settings=None, samples_per_mesh=32,
+               workers=None, progress=False):
+    """
+    Sweeps of several models (e.g. a backlash x damping grid) all in one process pool.
+
+    ``models`` maps a label to a Dimensionless model; returns {label: {direction: result}}.
+    """
+    labels = list(models)
+    tasks = [(models[k], omegas, d, settings, samples_per_mesh) for k in labels
+             for d in directions]
+    results = run_tasks(tasks, workers, progress)
+    out = {k: {} for k in labels}
+    for (k, d), r in zip([(k, d) for k in labels for d in directions], results):
+        r.label = k
+        out[k][d] = r
+    return out

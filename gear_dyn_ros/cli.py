@@ -1,0 +1,299 @@
+"""
+The ``gear-dyn`` command line: sweeps, single-frequency runs, re-plotting.
+
+Every user error (bad file, key, value, option or range) prints one line naming the problem
+and exits with status 2; nothing already written is removed.
+"""
+
+import argparse
+import csv
+import itertools
+import json
+from pathlib import Path
+import sys
+
+import numpy as np
+
+from .config import list_presets, load_config, parse_override
+from .model import dimensionless_model
+from .params import ConfigError, SOLVER
+
+DEFAULT_OMEGA = (0.2, 3.5, 0.01)
+
+
+class UsageError(Exception):
+    """Bad command-line usage (exit status 2)."""
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse with one-line errors raised as exceptions instead of usage dumps."""
+
+    def error(self, message):
+        raise UsageError(f'{self.prog}: error: {message}')
+
+
+def _positive_int(name):
+    def parse(text):
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f'{name}: {text!r} is not an integer') from None
+        spec = SOLVER[name]
+        try:
+            return spec.validate(v)
+        except ConfigError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+    return parse
+
+
+def _float(text):
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'{text!r} is not a number') from None
+
+
+def _add_model_options(p):
+    p.add_argument('config', help='gear-pair YAML file or preset name '
+                   f'({", ".join(list_presets()) or "none found"})')
+    p.add_argument('--set', dest='overrides', action='append', default=[],
+                   metavar='KEY=VALUE', help='override a file value (dotted key, YAML value)')
+    p.add_argument('--flank', choices=('forward', 'reverse'),
+                   help='loaded flank (physical files; default from the sign of '
+                        'pinion_speed)')
+    p.add_argument('--transient', type=_positive_int('transient'), default=1000,
+                   help='mesh periods discarded per frequency (default 1000)')
+    p.add_argument('--record', type=_positive_int('record'), default=200,
+                   help='mesh periods recorded per frequency (default 200)')
+    p.add_argument('--method', choices=('rk4', 'dopri5'), default='rk4',
+                   help='integrator (default rk4; dopri5 is the adaptive reference)')
+    p.add_argument('--samples-per-mesh', type=int, default=32,
+                   help='samples per mesh period (default 32)')
+    p.add_argument('--steps-per-natural-period', type=_positive_int(
+        'steps_per_natural_period'), default=128, help='RK4 resolution (default 128)')
+
+
+def build_parser():
+    """The argument parser of ``gear-dyn``."""
+    parser = Parser(prog='gear-dyn', description='Nonlinear dynamics of a spiral bevel gear '
+                    'pair with backlash (Molaie et al. 1-DOF model).')
+    sub = parser.add_subparsers(dest='command', parser_class=Parser)
+    sw = sub.add_parser('sweep', help='up/down frequency sweep: tables, result file, plots')
+    _add_model_options(sw)
+    sw.add_argument('--out', required=True, type=Path, help='output folder')
+    sw.add_argument('--omega', nargs=3, type=_float, metavar=('START', 'STOP', 'STEP'),
+                    default=DEFAULT_OMEGA, help='range of W = omega_m / omega_n (default '
+                    '%s %s %s)' % DEFAULT_OMEGA)
+    sw.add_argument('--direction', choices=('up', 'down', 'both'), default='both')
+    sw.add_argument('--grid', action='append', default=[], metavar='KEY=V1,V2,...',
+                    help='also sweep every combination of these values (one sub-folder '
+                         'each); repeat for a grid, e.g. --grid backlash=2e-4,4e-4 '
+                         '--grid damping_ratio=0.01,0.05')
+    sw.add_argument('--workers', type=int, default=None,
+                    help='parallel processes (default: all cores)')
+    sw.add_argument('--no-progress', action='store_true', help='no progress bar')
+    sw.add_argument('--no-plots', action='store_true', help='tables and result file only')
+
+    si = sub.add_parser('simulate', help='one frequency: time history, phase portrait, '
+                        'Poincare map, spectrum')
+    _add_model_options(si)
+    si.add_argument('--omega', type=_float, required=True, help='W = omega_m / omega_n')
+    si.add_argument('--out', required=True, type=Path, help='output folder')
+
+    pl = sub.add_parser('plot', help='redraw the plots of a result file without simulating')
+    pl.add_argument('result', type=Path, help='result.json, result.npz or their folder')
+    pl.add_argument('--out', type=Path, help='output folder (default: beside the result)')
+
+    sub.add_parser('presets', help='list the gear-pair presets found')
+    return parser
+
+
+def _model(args, overrides=()):
+    cfg = load_config(args.config, list(args.overrides) + list(overrides))
+    model, scales = dimensionless_model(cfg, args.flank)
+    return cfg, model, scales
+
+
+def _settings(args):
+    if not 1 <= args.samples_per_mesh <= 4096:
+        raise ConfigError(f'--samples-per-mesh: invalid value {args.samples_per_mesh!r}; '
+                          'allowed: an integer in [1, 4096]')
+    return {'method': args.method, 'transient': args.transient, 'record': args.record,
+            'steps_per_natural_period': args.steps_per_natural_period}
+
+
+def _metadata(cfg, model, scales, settings, args, extra=None):
+    meta = {'config': cfg, 'model': model.as_dict(),
+            'scales': scales.as_dict() if scales else None,
+            'flank': args.flank, 'solver': settings,
+            'samples_per_mesh': args.samples_per_mesh}
+    meta.update(extra or {})
+    return meta
+
+
+def _grid_points(specs):
+    """[(label, [(key, value), ...]), ...] for every combination of --grid values."""
+    axes = []
+    for spec in specs:
+        key, values = parse_override(spec)
+        if not isinstance(values, list):
+            values = [values]
+        if not values:
+            raise ConfigError(f'--grid {key}: no values')
+        axes.append([(key, v) for v in values])
+    points = []
+    for combo in itertools.product(*axes):
+        label = ','.join(f'{k}={v}' for k, v in combo)
+        points.append((label, list(combo)))
+    return points
+
+
+def cmd_sweep(args):
+    """Run ``gear-dyn sweep``."""
+    from .analysis import results as res
+    from .analysis.sweep import omega_grid, sweep_grid
+
+    omegas = omega_grid(*args.omega)
+    settings = _settings(args)
+    directions = ('up', 'down') if args.direction == 'both' else (args.direction,)
+    if args.workers is not None and args.workers < 1:
+        raise ConfigError(f'--workers: invalid value {args.workers!r}; allowed: >= 1')
+    points = _grid_points(args.grid) if args.grid else [('', [])]
+    models = {}
+    info = {}
+    for label, combo in points:
+        cfg, model, scales = _model(args, combo)
+        models[label] = model
+        info[label] = (cfg, scales)
+    args.out.mkdir(parents=True, exist_ok=True)
+    all_results = sweep_grid(models, omegas, directions, settings, args.samples_per_mesh,
+                             args.workers, progress=not args.no_progress and sys.stderr.isatty())
+    index = []
+    for label, results in all_results.items():
+        out = args.out / label if label else args.out
+        cfg, scales = info[label]
+        meta = _metadata(cfg, models[label], scales, settings, args,
+                         {'omega': list(args.omega), 'grid_point': label})
+        path = res.save_result(out, results, meta)
+        if not args.no_plots:
+            from .analysis.plotting import save_sweep_plots
+            save_sweep_plots(results, out, title=cfg.get('name', '') + (
+                f' [{label}]' if label else ''))
+        for d, r in results.items():
+            print(f'{label + ": " if label else ""}sweep {d}: {r.omega.size} frequencies in '
+                  f'{r.elapsed_s:.2f} s ({r.status}{": " + r.message if r.message else ""})')
+            if r.status != 'complete':
+                print(f'warning: {r.message}', file=sys.stderr)
+        index.append({'grid_point': label, 'result': str(path)})
+        _print_events(out)
+    if args.grid:
+        with open(args.out / 'grid.csv', 'w', newline='') as fh:
+            w = csv.DictWriter(fh, ['grid_point', 'result'])
+            w.writeheader()
+            w.writerows(index)
+    print(f'results in {args.out}')
+    return 0
+
+
+def _print_events(out):
+    with open(out / 'events.csv') as fh:
+        rows = list(csv.DictReader(fh))
+    for r in rows:
+        print(f"  {r['direction']:>4} {r['kind']:<10} W {float(r['start_omega']):.4f} -> "
+              f"{float(r['end_omega']):.4f}")
+
+
+def cmd_simulate(args):
+    """Run ``gear-dyn simulate``."""
+    from .analysis.spectra import amplitude_spectrum
+    from .engine import GearSolver
+
+    cfg, model, scales = _model(args)
+    settings = _settings(args)
+    solver = GearSolver(model, args.omega, args.samples_per_mesh, args.method,
+                        steps_per_natural_period=args.steps_per_natural_period)
+    solver.skip(args.transient)
+    poincare, stats, samples = solver.record(args.record, samples=True)
+    freq, order, amp = amplitude_spectrum(samples.tau, samples.dte, args.omega)
+    args.out.mkdir(parents=True, exist_ok=True)
+    with open(args.out / 'time_history.csv', 'w', newline='') as fh:
+        w = csv.writer(fh)
+        w.writerow(['tau', 'dte', 'dte_rate', 'contact', 'mesh_force'])
+        for row in zip(samples.tau, samples.dte, samples.dte_rate, samples.contact,
+                       samples.force):
+            w.writerow([repr(float(row[0])), repr(float(row[1])), repr(float(row[2])),
+                        int(row[3]), repr(float(row[4]))])
+    with open(args.out / 'poincare.csv', 'w', newline='') as fh:
+        w = csv.writer(fh)
+        w.writerow(['index', 'dte', 'dte_rate'])
+        for i, (lam, rate) in enumerate(poincare):
+            w.writerow([i, repr(float(lam)), repr(float(rate))])
+    with open(args.out / 'spectrum.csv', 'w', newline='') as fh:
+        w = csv.writer(fh)
+        w.writerow(['frequency', 'order', 'amplitude'])
+        for row in zip(freq, order, amp):
+            w.writerow([repr(float(v)) for v in row])
+    from .analysis.poincare import response_period
+    period = response_period(poincare)
+    summary = {'omega': args.omega, 'period': period, **vars(stats)}
+    meta = _metadata(cfg, model, scales, settings, args, {'summary': summary})
+    with open(args.out / 'simulation.json', 'w') as fh:
+        json.dump(meta, fh, indent=2, default=lambda v: v.item() if hasattr(v, 'item')
+                  else str(v))
+    from .analysis.plotting import save_simulation_plots
+    save_simulation_plots(samples, poincare, order, amp, args.out)
+    print(f'W = {args.omega}: period {period or "none found"}, DTE {stats.dte_min:.4f} .. '
+          f'{stats.dte_max:.4f}, separation {stats.frac_separation:.1%}, backside '
+          f'{stats.frac_backside:.1%}')
+    print(f'results in {args.out}')
+    return 0
+
+
+def cmd_plot(args):
+    """Run ``gear-dyn plot``."""
+    from .analysis.plotting import save_sweep_plots
+    from .analysis.results import load_result
+
+    results, meta = load_result(args.result)
+    base = args.result if args.result.is_dir() else args.result.parent
+    out = args.out or base
+    out.mkdir(parents=True, exist_ok=True)
+    for p in save_sweep_plots(results, out, title=meta.get('config', {}).get('name', '')):
+        print(p)
+    return 0
+
+
+def main(argv=None):
+    """Entry point of ``gear-dyn``; returns the exit status."""
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+        if args.command is None:
+            parser.print_help()
+            return 2
+        if args.command == 'presets':
+            print('\n'.join(list_presets()))
+            return 0
+        return {'sweep': cmd_sweep, 'simulate': cmd_simulate, 'plot': cmd_plot}[
+            args.command](args)
+    except UsageError as exc:
+        print(exc, file=sys.stderr)
+        return 2
+    except ConfigError as exc:
+        print(f'gear-dyn: error: {exc}', file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f'gear-dyn: error: {exc.filename or ""}: {exc.strerror}', file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print('gear-dyn: interrupted', file=sys.stderr)
+        return 130
+
+
+def entry():
+    """console_scripts wrapper."""
+    sys.exit(main())
+
+
+if __name__ == '__main__':
+    entry()

@@ -1,0 +1,276 @@
+"""
+Fixed-step RK4 kernels with exact location of every backlash-boundary crossing.
+
+Inside one contact branch equation (12) is linear with phase-periodic coefficients, so one
+RK4 step of fixed size from a fixed mesh phase is an affine map ``y -> A y + c``.
+:func:`build_step_maps` tabulates these maps for every step of a mesh period and every
+branch; :func:`run_steps` applies them (six flops a step) and, for a step whose end lies in
+another branch, falls back to genuine RK4 sub-steps split at the crossing instants, located
+to round-off by Illinois iteration on the sub-step length (:func:`_locate`).  Each sub-step
+integrates one smooth branch, which keeps the method fourth order through impacts.
+"""
+
+import numpy as np
+from numba import njit
+
+from .law import (_boundary_between, _branch_across, _branch_coeffs, acceleration,
+                  branch_of, fold_sample, fourier, illinois_point, illinois_start,
+                  illinois_update, mesh_state, O_BRANCH, O_FORCE, O_LAM, O_RATE, O_TAU,
+                  P_LOAD, P_W, S_MAX, S_MIN, S_SWITCHES, S_T_DRIVE, X_BRANCH, X_INDEX,
+                  X_LAM, X_RATE, X_TAU)
+
+MAX_SWITCHES_PER_STEP = 8
+
+
+@njit(cache=True)
+def rk4_core(lam, rate, dt, s, load, damping, k0, e0, de0, k1, e1, de1, k2, e2, de2):
+    """
+    One classical RK4 step in branch ``s`` given the coefficients at the start (0),
+    midpoint (1) and end (2) of the step.
+    """
+    a1 = acceleration(lam, rate, s, k0, e0, de0, load, damping)
+    l2 = lam + 0.5 * dt * rate
+    r2 = rate + 0.5 * dt * a1
+    a2 = acceleration(l2, r2, s, k1, e1, de1, load, damping)
+    l3 = lam + 0.5 * dt * r2
+    r3 = rate + 0.5 * dt * a2
+    a3 = acceleration(l3, r3, s, k1, e1, de1, load, damping)
+    l4 = lam + dt * r3
+    r4 = rate + dt * a3
+    a4 = acceleration(l4, r4, s, k2, e2, de2, load, damping)
+    new_lam = lam + dt / 6.0 * (rate + 2.0 * r2 + 2.0 * r3 + r4)
+    new_rate = rate + dt / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+    return new_lam, new_rate
+
+
+@njit(cache=True)
+def rk4_free(lam, rate, phase, dt, s, p, harm):
+    """RK4 step of size ``dt`` from mesh phase ``phase``, coefficients evaluated exactly."""
+    w = p[P_W]
+    kd0, kb0, e0, de0 = mesh_state(phase, p, harm)
+    kd1, kb1, e1, de1 = mesh_state(phase + 0.5 * w * dt, p, harm)
+    kd2, kb2, e2, de2 = mesh_state(phase + w * dt, p, harm)
+    k0, damping = _branch_coeffs(s, kd0, kb0, p)
+    k1, _ = _branch_coeffs(s, kd1, kb1, p)
+    k2, _ = _branch_coeffs(s, kd2, kb2, p)
+    return rk4_core(lam, rate, dt, s, p[P_LOAD], damping,
+                    k0, e0, de0, k1, e1, de1, k2, e2, de2)
+
+
+@njit(cache=True)
+def build_step_maps(n_steps, phase0, p, harm):
+    """
+    Tabulate one mesh period of fixed RK4 steps as affine maps.
+
+    Returns ``maps`` (3, n_steps, 6) with ``[A00, A01, A10, A11, c0, c1]`` for branch index
+    s + 1, and ``grid`` (n_steps + 1, 4) with K_drive, K_back, e, de/dtau at the step
+    boundaries phi_k = phase0 + 2 pi k / n_steps.
+    """
+    w = p[P_W]
+    dphi = 2.0 * np.pi / n_steps
+    dt = dphi / w
+    half = np.empty((2 * n_steps + 1, 4))
+    for i in range(2 * n_steps + 1):
+        kd, kb, te, dte = mesh_state(phase0 + 0.5 * dphi * i, p, harm)
+        half[i, 0] = kd
+        half[i, 1] = kb
+        half[i, 2] = te
+        half[i, 3] = dte
+    maps = np.empty((3, n_steps, 6))
+    load = p[P_LOAD]
+    for k in range(n_steps):
+        i0 = 2 * k
+        for s in range(-1, 2):
+            k0, damping = _branch_coeffs(s, half[i0, 0], half[i0, 1], p)
+            k1, _ = _branch_coeffs(s, half[i0 + 1, 0], half[i0 + 1, 1], p)
+            k2, _ = _branch_coeffs(s, half[i0 + 2, 0], half[i0 + 2, 1], p)
+            args = (dt, s, load, damping,
+                    k0, half[i0, 2], half[i0, 3],
+                    k1, half[i0 + 1, 2], half[i0 + 1, 3],
+                    k2, half[i0 + 2, 2], half[i0 + 2, 3])
+            c0, c1 = rk4_core(0.0, 0.0, *args)
+            x0, x1 = rk4_core(1.0, 0.0, *args)
+            v0, v1 = rk4_core(0.0, 1.0, *args)
+            row = maps[s + 1, k]
+            row[0] = x0 - c0
+            row[1] = v0 - c0
+            row[2] = x1 - c1
+            row[3] = v1 - c1
+            row[4] = c0
+            row[5] = c1
+    grid = half[::2].copy()
+    return maps, grid
+
+
+@njit(cache=True)
+def _gap(lam, rate, phase, theta, s, boundary, p, harm):
+    """u - boundary after an RK4 step of size theta in branch s; returns gap, lam, rate."""
+    nl, nr = rk4_free(lam, rate, phase, theta, s, p, harm)
+    te, _ = fourier(phase + p[P_W] * theta, harm[4], harm[5])
+    return nl - te - boundary, nl, nr
+
+
+@njit(cache=True)
+def _locate(lam, rate, phase, width, s, boundary, g_end, p, harm):
+    """
+    Instant theta in [0, width] where the RK4 solution of branch s reaches ``boundary``.
+
+    Illinois iteration on g(theta) = u(theta) - boundary, u(theta) being one RK4 step of
+    size theta; g(0) lies on the side of branch s, g(width) = g_end on the other.  Returns
+    theta and the state there, on the side of branch s.
+    """
+    a = 0.0
+    fa = illinois_start(lam - fourier(phase, harm[4], harm[5])[0], boundary, g_end)
+    b = width
+    fb = g_end
+    side = 0
+    best_l = lam
+    best_r = rate
+    for _ in range(100):
+        c = illinois_point(a, fa, b, fb)
+        fc, cl, cr = _gap(lam, rate, phase, c, s, boundary, p, harm)
+        a, fa, b, fb, side, left = illinois_update(a, fa, b, fb, side, c, fc)
+        if left:
+            best_l = cl
+            best_r = cr
+        if b - a <= 4e-16 * width or fc == 0.0:
+            break
+    return a, best_l, best_r
+
+
+@njit(cache=True)
+def _crossing_step(lam, rate, phase, dt, s, s_end, p, harm, acc, record):
+    """
+    Integrate one fixed step of size dt that changes branch, splitting it at every
+    boundary crossing.  Returns the end state, branch, and the time spent per branch is
+    added to ``acc`` when ``record``.
+    """
+    w = p[P_W]
+    elapsed = 0.0
+    guess = s_end
+    for _ in range(MAX_SWITCHES_PER_STEP):
+        remaining = dt - elapsed
+        here = phase + w * elapsed
+        boundary = _boundary_between(s, guess)
+        g_end, el, er = _gap(lam, rate, here, remaining, s, boundary, p, harm)
+        theta, lam, rate = _locate(lam, rate, here, remaining, s, boundary, g_end, p, harm)
+        if record:
+            acc[S_T_DRIVE + 1 - s] += theta
+            acc[S_SWITCHES] += 1.0
+        elapsed += theta
+        s = _branch_across(s, boundary)
+        remaining = dt - elapsed
+        if remaining <= 0.0:
+            break
+        el, er = rk4_free(lam, rate, phase + w * elapsed, remaining, s, p, harm)
+        te, _ = fourier(phase + w * dt, harm[4], harm[5])
+        guess = branch_of(el - te)
+        if guess == s:
+            if record:
+                acc[S_T_DRIVE + 1 - s] += remaining
+            return el, er, s
+    # Too many switches in one step (grazing): finish the step in the last branch.
+    remaining = dt - elapsed
+    if record:
+        acc[S_T_DRIVE + 1 - s] += remaining
+    if remaining > 0.0:
+        lam, rate = rk4_free(lam, rate, phase + w * elapsed, remaining, s, p, harm)
+    return lam, rate, s
+
+
+@njit(cache=True)
+def _extremum(acc, l0, r0, l1, r1, dt):
+    """Fold the extremum of the cubic Hermite interpolant over one step into min/max."""
+    if r0 * r1 >= 0.0:
+        return
+    # Hermite cubic in x in [0, 1]: derivative is a quadratic in x.
+    d = l1 - l0
+    qa = 3.0 * (dt * (r0 + r1) - 2.0 * d)
+    qb = 2.0 * (3.0 * d - dt * (2.0 * r0 + r1))
+    qc = dt * r0
+    if qa == 0.0:
+        x = -qc / qb if qb != 0.0 else 0.5
+    else:
+        disc = qb * qb - 4.0 * qa * qc
+        if disc < 0.0:
+            disc = 0.0
+        sq = np.sqrt(disc)
+        x = (-qb + sq) / (2.0 * qa)
+        if not (0.0 <= x <= 1.0):
+            x = (-qb - sq) / (2.0 * qa)
+    if not (0.0 <= x <= 1.0):
+        return
+    h00 = 2 * x ** 3 - 3 * x ** 2 + 1
+    h10 = x ** 3 - 2 * x ** 2 + x
+    h01 = -2 * x ** 3 + 3 * x ** 2
+    h11 = x ** 3 - x ** 2
+    v = h00 * l0 + h10 * dt * r0 + h01 * l1 + h11 * dt * r1
+    if v < acc[S_MIN]:
+        acc[S_MIN] = v
+    if v > acc[S_MAX]:
+        acc[S_MAX] = v
+
+
+@njit(cache=True)
+def run_steps(x, n_steps, maps, grid, p, harm, phase0, stride, out, poincare, acc, record):
+    """
+    Advance the state ``x`` (see X_* columns) by ``n_steps`` fixed steps of one mesh
+    period / ``maps.shape[1]``.
+
+    Every ``stride`` steps (stride > 0) a sample ``[tau, lam, lam', s, F]`` is written to
+    ``out`` (F = K_s f_s + c_s (lam' - e'), the dimensionless mesh force of eq. (5)).
+    At phase index 0 the Poincare point ``[lam, lam']`` is written to ``poincare``.  With
+    ``record`` the statistics accumulator ``acc`` is updated.  Returns the number of
+    samples and Poincare points written.
+    """
+    n_grid = maps.shape[1]
+    dt = 2.0 * np.pi / (n_grid * p[P_W])
+    lam = x[X_LAM]
+    rate = x[X_RATE]
+    k = int(x[X_INDEX])
+    s = int(x[X_BRANCH])
+    tau = x[X_TAU]
+    n_out = 0
+    n_poincare = 0
+    for _ in range(n_steps):
+        m = maps[s + 1, k]
+        nl = m[0] * lam + m[1] * rate + m[4]
+        nr = m[2] * lam + m[3] * rate + m[5]
+        k_end = k + 1
+        if k_end == n_grid:
+            k_end = 0
+        g = grid[k + 1]
+        s_end = branch_of(nl - g[2])
+        if s_end != s:
+            nl, nr, s_end = _crossing_step(lam, rate, phase0 + 2.0 * np.pi * k / n_grid,
+                                           dt, s, s_end, p, harm, acc, record)
+        elif record:
+            acc[S_T_DRIVE + 1 - s] += dt
+        tau += dt
+        if record:
+            _extremum(acc, lam, rate, nl, nr, dt)
+            fold_sample(acc, nl)
+        lam = nl
+        rate = nr
+        s = s_end
+        k = k_end
+        if stride > 0 and k % stride == 0:
+            stiff, damping = _branch_coeffs(s, g[0], g[1], p)
+            o = out[n_out]
+            o[O_TAU] = tau
+            o[O_LAM] = lam
+            o[O_RATE] = rate
+            o[O_BRANCH] = s
+            o[O_FORCE] = stiff * abs(s) * (lam - g[2] - s) + damping * (rate - g[3])
+            n_out += 1
+        if k == 0 and poincare.shape[0] > n_poincare:
+            poincare[n_poincare, 0] = lam
+            poincare[n_poincare, 1] = rate
+            n_poincare += 1
+    x[X_TAU] = tau
+    x[X_LAM] = lam
+    x[X_RATE] = rate
+    x[X_INDEX] = k
+    x[X_BRANCH] = s
+    return n_out, n_poincare
+

@@ -1,0 +1,188 @@
+"""
+One table of parameter specifications, and the validation every entry point shares.
+
+The same :class:`ParamSpec` rows drive the gear-pair file check (:mod:`gear_dyn_ros.config`),
+the CLI's ``--set`` overrides, the ROS node's parameter descriptors and on-set callback, and
+the README's tables (``python -m gear_dyn_ros.params`` prints them).
+"""
+
+from dataclasses import dataclass
+import math
+
+
+class ConfigError(ValueError):
+    """A configuration value or file that cannot be used; the message says why."""
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """
+    Specification of one scalar parameter.
+
+    Attributes
+    ----------
+    name : dotted key, as written in YAML files and ``--set`` options.
+    kind : 'float', 'int', 'bool', 'str' or 'choice'.
+    unit : unit string for documentation ('' for dimensionless).
+    low, high : inclusive limits unless ``low_open``/``high_open`` (None: unbounded).
+    choices : allowed strings for kind 'choice'.
+    description : one line for descriptors and the README.
+    read_only : the ROS node refuses run-time changes.
+    default : value used when a file omits the key (None: required).
+    """
+
+    name: str
+    kind: str
+    unit: str
+    description: str
+    low: float = None
+    high: float = None
+    low_open: bool = False
+    high_open: bool = False
+    choices: tuple = ()
+    read_only: bool = False
+    default: object = None
+
+    def allowed(self):
+        """Human-readable statement of the allowed values."""
+        if self.kind == 'choice':
+            return 'one of ' + ', '.join(repr(c) for c in self.choices)
+        if self.kind in ('bool', 'str'):
+            return 'a ' + {'bool': 'boolean', 'str': 'string'}[self.kind]
+        lo = '-inf' if self.low is None else repr(self.low)
+        hi = 'inf' if self.high is None else repr(self.high)
+        left = '(' if self.low_open or self.low is None else '['
+        right = ')' if self.high_open or self.high is None else ']'
+        what = 'an integer' if self.kind == 'int' else 'a finite number'
+        unit = f' {self.unit}' if self.unit else ''
+        return f'{what} in {left}{lo}, {hi}{right}{unit}'
+
+    def validate(self, value):
+        """Return ``value`` converted to this spec's type, or raise :class:`ConfigError`."""
+        bad = ConfigError(f'{self.name}: invalid value {value!r}; allowed: {self.allowed()}')
+        if self.kind == 'bool':
+            if isinstance(value, bool):
+                return value
+            raise bad
+        if self.kind in ('str', 'choice'):
+            if not isinstance(value, str) or (self.kind == 'choice'
+                                               and value not in self.choices):
+                raise bad
+            return value
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise bad
+        if self.kind == 'int':
+            if isinstance(value, float) and not value.is_integer():
+                raise bad
+            value = int(value)
+        else:
+            value = float(value)
+            if not math.isfinite(value):
+                raise bad
+        if self.low is not None and (value < self.low or (self.low_open and value == self.low)):
+            raise bad
+        if self.high is not None and (value > self.high
+                                      or (self.high_open and value == self.high)):
+            raise bad
+        return value
+
+
+def _table(*specs):
+    return {s.name: s for s in specs}
+
+
+POSITIVE = {'low': 0.0, 'low_open': True}
+
+#: Scalars of a physical gear-pair file (``model: physical``).
+PHYSICAL = _table(
+    ParamSpec('name', 'str', '', 'Label of the gear pair', default=''),
+    ParamSpec('pinion.teeth', 'int', '', 'Pinion teeth number N_1', low=1, high=1000),
+    ParamSpec('gear.teeth', 'int', '', 'Gear teeth number N_2', low=1, high=10000),
+    ParamSpec('pinion.pitch_radius', 'float', 'm', 'Pinion pitch radius at mid face '
+              'r_pitch-p (eq. 3)', **POSITIVE),
+    ParamSpec('gear.pitch_radius', 'float', 'm', 'Gear pitch radius at mid face r_pitch-g '
+              '(eq. 3)', **POSITIVE),
+    ParamSpec('pinion.base_radius', 'float', 'm', 'Pinion radius r_p of eqs. (2), (10); '
+              'default a * r_pitch-p', default=0.0, low=0.0),
+    ParamSpec('gear.base_radius', 'float', 'm', 'Gear radius r_g of eqs. (1), (10); '
+              'default a * r_pitch-g', default=0.0, low=0.0),
+    ParamSpec('pinion.inertia', 'float', 'kg m^2', 'Pinion rotary inertia I_p', **POSITIVE),
+    ParamSpec('gear.inertia', 'float', 'kg m^2', 'Gear rotary inertia I_g', **POSITIVE),
+    ParamSpec('normal_pressure_angle', 'float', 'deg', 'Normal pressure angle alpha',
+              low=0.0, high=45.0, low_open=True),
+    ParamSpec('spiral_angle', 'float', 'deg', 'Mean spiral angle beta', low=0.0, high=60.0),
+    ParamSpec('backlash', 'float', 'm', 'Total backlash along the line of action, 2b',
+              **POSITIVE),
+    ParamSpec('damping_ratio', 'float', '', 'Mesh damping ratio zeta (eq. 11)', low=0.0,
+              high=1.0, high_open=True),
+    ParamSpec('pinion_torque', 'float', 'N m', 'Constant torque on the pinion T_m', low=0.0),
+    ParamSpec('pinion_speed', 'float', 'rpm', 'Pinion speed gamma_s; the sign picks the '
+              'flank: > 0 forward, < 0 reverse', default=100.0),
+    ParamSpec('mesh_damping', 'choice', '', "Damping acts 'always' (eq. 9, the paper) or "
+              "only in 'contact'", choices=('always', 'contact'), default='always'),
+    ParamSpec('backside_stiffness', 'choice', '', "Stiffness in backside contact: 'same' as "
+              "the loaded flank (the paper) or the 'opposite_flank' data",
+              choices=('same', 'opposite_flank'), default='same'),
+)
+
+#: Scalars of a dimensionless file (``model: dimensionless``).
+DIMENSIONLESS = _table(
+    ParamSpec('name', 'str', '', 'Label of the case', default=''),
+    ParamSpec('damping_ratio', 'float', '', 'Damping ratio zeta', low=0.0, high=1.0,
+              high_open=True),
+    ParamSpec('load', 'float', '', 'Dimensionless load T_m bar (eq. 11)', low=0.0),
+    ParamSpec('mesh_damping', 'choice', '', "Damping acts 'always' or only in 'contact'",
+              choices=('always', 'contact'), default='always'),
+    ParamSpec('backside_stiffness.mean', 'float', '', 'Mean backside stiffness / k0',
+              default=1.0, **POSITIVE),
+)
+
+#: Integrator and sweep settings (CLI options, result metadata).
+SOLVER = _table(
+    ParamSpec('method', 'choice', '', 'Integrator', choices=('rk4', 'dopri5'),
+              default='rk4'),
+    ParamSpec('steps_per_natural_period', 'int', '', 'RK4 resolution: steps per mesh '
+              'period = max(min_steps_per_mesh, ceil(this / W))', low=8, high=100000,
+              default=128),
+    ParamSpec('min_steps_per_mesh', 'int', '', 'Lower bound of RK4 steps per mesh period',
+              low=8, high=100000, default=64),
+    ParamSpec('rtol', 'float', '', 'DOPRI5 relative tolerance', low=1e-14, high=1e-2,
+              default=1e-10),
+    ParamSpec('atol', 'float', '', 'DOPRI5 absolute tolerance', low=1e-16, high=1e-2,
+              default=1e-12),
+    ParamSpec('transient', 'int', 'mesh periods', 'Mesh periods discarded per frequency',
+              low=0, high=10 ** 7, default=1000),
+    ParamSpec('record', 'int', 'mesh periods', 'Mesh periods recorded per frequency',
+              low=1, high=10 ** 7, default=200),
+    ParamSpec('period_max', 'int', 'mesh periods', 'Longest period searched in Poincare '
+              'points; longer or aperiodic responses get period 0', low=1, high=1000,
+              default=32),
+    ParamSpec('period_tol', 'float', '', 'Distance below which Poincare points count as '
+              'one (units of b)', default=1e-6, **POSITIVE),
+    ParamSpec('poincare_phase', 'float', 'mesh periods', 'Mesh phase of the Poincare '
+              'section, fraction of a period', low=0.0, high=1.0, high_open=True,
+              default=0.0),
+)
+
+
+def markdown_table(table, columns=('name', 'kind', 'unit', 'allowed', 'default',
+                                   'description')):
+    """Render a spec table as a Markdown table (for the README)."""
+    lines = ['| ' + ' | '.join(columns) + ' |', '|' + '---|' * len(columns)]
+    for spec in table.values():
+        cells = []
+        for col in columns:
+            if col == 'allowed':
+                cells.append(spec.allowed())
+            elif col == 'default':
+                cells.append('required' if spec.default is None else repr(spec.default))
+            else:
+                cells.append(str(getattr(spec, col)))
+        lines.append('| ' + ' | '.join(c.replace('|', '\\|') for c in cells) + ' |')
+    return '\n'.join(lines)
+
+
+if __name__ == '__main__':
+    for title, tab in (('Physical gear pair', PHYSICAL), ('Dimensionless', DIMENSIONLESS),
+                       ('Solver', SOLVER)):
+        print(f'### {title}\n\n{markdown_table(tab)}\n')
