@@ -12,8 +12,6 @@ import json
 from pathlib import Path
 import sys
 
-import numpy as np
-
 from .config import list_presets, load_config, parse_override
 from .model import dimensionless_model
 from .params import ConfigError, SOLVER
@@ -74,7 +72,7 @@ def _add_model_options(p):
 
 
 def build_parser():
-    """The argument parser of ``gear-dyn``."""
+    """Build the argument parser of ``gear-dyn``."""
     parser = Parser(prog='gear-dyn', description='Nonlinear dynamics of a spiral bevel gear '
                     'pair with backlash (Molaie et al. 1-DOF model).')
     sub = parser.add_subparsers(dest='command', parser_class=Parser)

@@ -54,7 +54,7 @@ class Dimensionless:
         return Dimensionless(**values)
 
     def harmonics(self):
-        """The (6, n) harmonic matrix the kernels take (see engine.law)."""
+        """Return the (6, n) harmonic matrix the kernels take (see engine.law)."""
         rows = (self.stiffness_cos, self.stiffness_sin, self.back_cos, self.back_sin,
                 self.te_cos, self.te_sin)
         n = max(1, max(len(r) for r in rows))
@@ -80,11 +80,11 @@ class Dimensionless:
         return 1.0 + _series(phase, self.stiffness_cos, self.stiffness_sin)
 
     def transmission_error(self, phase):
-        """e bar at mesh phase ``phase`` (rad), eq. (4) / b."""
+        """Return e bar at mesh phase ``phase`` (rad), eq. (4) / b."""
         return _series(phase, self.te_cos, self.te_sin)
 
     def static_dte(self):
-        """Static equilibrium lambda bar = 1 + T_m bar for constant unit stiffness."""
+        """Return the static equilibrium lambda bar = 1 + T_m bar (constant stiffness)."""
         return 1.0 + self.load
 
     def as_dict(self):
@@ -213,7 +213,7 @@ def physical_flank(cfg, flank=None, **changes):
 
 def dimensionless_model(cfg, flank=None, **changes):
     """
-    The :class:`Dimensionless` model of any validated configuration, and its scales.
+    Build the :class:`Dimensionless` model of any validated configuration, and its scales.
 
     Returns ``(model, scales)``; ``scales`` is None for a ``model: dimensionless`` file.
     ``changes`` (physical files) are passed to :func:`physical_flank`; for dimensionless

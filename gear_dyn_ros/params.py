@@ -65,8 +65,9 @@ class ParamSpec:
                 return value
             raise bad
         if self.kind in ('str', 'choice'):
-            if not isinstance(value, str) or (self.kind == 'choice'
-                                               and value not in self.choices):
+            if not isinstance(value, str):
+                raise bad
+            if self.kind == 'choice' and value not in self.choices:
                 raise bad
             return value
         if isinstance(value, bool) or not isinstance(value, (int, float)):

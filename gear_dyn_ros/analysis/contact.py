@@ -1,6 +1,5 @@
 """
-Contact analysis along a sweep: where tooth separation and backside contact start and end,
-and where the response jumps.
+Contact analysis along a sweep: separation and backside start/end points, and jumps.
 
 The start/end table follows the paper's Tables 2 and 3: for each sweep direction, every run
 of consecutive frequencies (in sweep order) at which the state is visited gives a row with

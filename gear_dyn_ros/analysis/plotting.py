@@ -55,7 +55,7 @@ def amplitude_frequency(ax, results):
 
 
 def time_history(ax, samples, periods=None):
-    """lambda bar against time (in mesh periods), shading separation and backside contact."""
+    """Plot lambda bar against time in mesh periods, shading separation and backside."""
     t = (samples.tau - samples.tau[0]) * samples.omega / (2 * np.pi)
     ax.plot(t, samples.dte, color='tab:blue', lw=0.8)
     for state, colour in ((0, 'tab:orange'), (-1, 'tab:red')):
@@ -74,7 +74,7 @@ def time_history(ax, samples, periods=None):
 
 
 def phase_portrait(ax, samples, poincare=None):
-    """lambda bar' against lambda bar, with the Poincare points on top."""
+    """Plot lambda bar' against lambda bar, with the Poincare points on top."""
     ax.plot(samples.dte, samples.dte_rate, color='tab:blue', lw=0.5)
     if poincare is not None and len(poincare):
         ax.plot(poincare[:, 0], poincare[:, 1], 'o', color='tab:red', ms=3,
@@ -86,7 +86,7 @@ def phase_portrait(ax, samples, poincare=None):
 
 
 def poincare_map(ax, poincare, omega):
-    """The Poincare section (lambda bar, lambda bar')."""
+    """Plot the Poincare section (lambda bar, lambda bar')."""
     ax.plot(poincare[:, 0], poincare[:, 1], '.', color='black', ms=3)
     ax.set_xlabel(DTE_LABEL)
     ax.set_ylabel(r"$\bar\lambda'$")

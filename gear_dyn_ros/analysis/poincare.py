@@ -34,7 +34,7 @@ def response_period(points, period_max=32, tol=1e-6):
 
 
 def distinct_points(points, tol=1e-6):
-    """The distinct Poincare points (within ``tol``), in order of first appearance."""
+    """Return the distinct Poincare points (within ``tol``) in order of appearance."""
     kept = []
     for p in np.asarray(points, dtype=float):
         if not any(np.max(np.abs(p - q)) <= tol for q in kept):

@@ -16,7 +16,7 @@ import sys
 
 import numpy as np
 
-from .contact import event_rows, EVENT_COLUMNS, JUMP_COLUMNS, jump_rows
+from .contact import EVENT_COLUMNS, event_rows, JUMP_COLUMNS, jump_rows
 from .sweep import STAT_COLUMNS, SweepResult
 from ..params import ConfigError
 
@@ -74,7 +74,7 @@ def poincare_rows(results):
 
 
 def tables(results, jump_threshold=0.05):
-    """The event (separation / backside start-end) rows and the jump rows of all sweeps."""
+    """Build the event (separation/backside start-end) rows and jump rows of all sweeps."""
     events, jumps = [], []
     for r in results.values():
         s = r.stats

@@ -65,7 +65,7 @@ def omega_grid(start, stop, step):
 
 
 def solver_options(settings):
-    """Validated solver settings (defaults filled) from a partial mapping."""
+    """Validate solver settings from a partial mapping, filling the defaults."""
     out = {k: s.default for k, s in SOLVER.items()}
     for k, v in settings.items():
         if k not in SOLVER:

@@ -8,8 +8,8 @@ contact branch is cut at the crossing instant, found by Illinois iteration on th
 a DOPRI5 step, and integration restarts there in the new branch.
 """
 
-import numpy as np
 from numba import njit
+import numpy as np
 
 from .law import (_boundary_between, _branch_across, _branch_coeffs, acceleration,
                   branch_of, fold_sample, fourier, illinois_point, illinois_start,
@@ -82,11 +82,13 @@ def _locate(lam, rate, phase, width, s, boundary, g_end, p, harm):
     for _ in range(100):
         c = illinois_point(a, fa, b, fb)
         fc, cl, cr = _gap(lam, rate, phase, c, s, boundary, p, harm)
+        if fc == 0.0:
+            return c, cl, cr
         a, fa, b, fb, side, left = illinois_update(a, fa, b, fb, side, c, fc)
         if left:
             best_l = cl
             best_r = cr
-        if b - a <= 4e-16 * width or fc == 0.0:
+        if b - a <= 4e-16 * width:
             break
     return a, best_l, best_r
 
@@ -139,9 +141,10 @@ def _advance(lam, rate, s, phase, length, h, p, harm, rtol, atol, acc, record):
 def run_samples(x, n_samples, samples_per_mesh, phase0, p, harm, rtol, atol, h0,
                 out, poincare, acc, record):
     """
-    Advance ``x`` (index column: sample index within the mesh period) by ``n_samples``
-    output samples of ``1/samples_per_mesh`` mesh period each, writing them to ``out``
-    and the Poincare points (sample index 0) to ``poincare``.  Returns the counts and the
+    Advance ``x`` by ``n_samples`` output samples of 1/samples_per_mesh mesh period.
+
+    The index column of ``x`` is the sample index within the mesh period.  Samples go to
+    ``out``, Poincare points (sample index 0) to ``poincare``.  Returns the counts and the
     step-size guess for the next call.
     """
     dt = 2.0 * np.pi / (samples_per_mesh * p[P_W])

@@ -18,8 +18,8 @@ Harmonic matrix ``harm`` (6 x n): rows stiffness cos/sin (drive side, relative t
 backside stiffness cos/sin, transmission error cos/sin (units of b), harmonic j = column+1.
 """
 
-import numpy as np
 from numba import njit
+import numpy as np
 
 P_W = 0
 P_LOAD = 1
@@ -70,6 +70,7 @@ def branch_of(u):
         return -1
     return 0
 
+
 @njit(cache=True)
 def acceleration(lam, rate, s, stiffness, te, te_rate, load, damping):
     """
@@ -80,6 +81,7 @@ def acceleration(lam, rate, s, stiffness, te, te_rate, load, damping):
     """
     restoring = abs(s) * (lam - te - s)
     return load - stiffness * restoring - damping * (rate - te_rate)
+
 
 @njit(cache=True)
 def fourier(phase, cos_c, sin_c):
@@ -101,6 +103,7 @@ def fourier(phase, cos_c, sin_c):
         cj, sj = cj * c1 - sj * s1, sj * c1 + cj * s1
     return value, deriv
 
+
 @njit(cache=True)
 def mesh_state(phase, p, harm):
     """K_drive, K_back, e and de/dtau at mesh phase ``phase`` (rad)."""
@@ -108,6 +111,7 @@ def mesh_state(phase, p, harm):
     kb, _ = fourier(phase, harm[2], harm[3])
     te, dte = fourier(phase, harm[4], harm[5])
     return 1.0 + kd, p[P_BACK_MEAN] + kb, te, p[P_W] * dte
+
 
 @njit(cache=True)
 def _branch_coeffs(s, kd, kb, p):
@@ -118,12 +122,14 @@ def _branch_coeffs(s, kd, kb, p):
         return kb, p[P_DAMP_CONTACT]
     return 0.0, p[P_DAMP_SEPARATION]
 
+
 @njit(cache=True)
 def _boundary_between(s_from, s_to):
-    """The boundary u = +-1 crossed first when leaving branch s_from towards s_to."""
+    """Return the boundary u = +-1 crossed first when leaving s_from towards s_to."""
     if s_from == 1 or (s_from == 0 and s_to == 1):
         return 1.0
     return -1.0
+
 
 @njit(cache=True)
 def _branch_across(s_from, boundary):
@@ -136,8 +142,9 @@ def _branch_across(s_from, boundary):
 @njit(cache=True)
 def illinois_start(u0, boundary, g_end):
     """
-    Left bracket value g(0) = u0 - boundary for the crossing search; a start exactly on
-    (or, by round-off, beyond) the boundary is treated as infinitesimally inside.
+    Left bracket value g(0) = u0 - boundary for the crossing search.
+
+    A start exactly on (or, by round-off, beyond) the boundary counts as just inside.
     """
     fa = u0 - boundary
     if fa == 0.0 or (fa > 0.0) == (g_end > 0.0):
@@ -157,8 +164,10 @@ def illinois_point(a, fa, b, fb):
 @njit(cache=True)
 def illinois_update(a, fa, b, fb, side, c, fc):
     """
-    Shrink the bracket [a, b] with the trial (c, fc); returns a, fa, b, fb, side and
-    whether c became the left end (the side of the branch being left).
+    Shrink the bracket [a, b] with the trial point (c, fc).
+
+    Returns a, fa, b, fb, side and whether c became the left end (the side of the branch
+    being left).
     """
     if (fc > 0.0) == (fb > 0.0):
         if side == -1:
@@ -182,7 +191,7 @@ def fold_sample(acc, lam):
 
 
 def new_stats():
-    """A fresh statistics accumulator (S_* columns)."""
+    """Return a fresh statistics accumulator (S_* columns)."""
     acc = np.zeros(S_SIZE)
     acc[S_MIN] = np.inf
     acc[S_MAX] = -np.inf

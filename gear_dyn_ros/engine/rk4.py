@@ -10,8 +10,8 @@ to round-off by Illinois iteration on the sub-step length (:func:`_locate`).  Ea
 integrates one smooth branch, which keeps the method fourth order through impacts.
 """
 
-import numpy as np
 from numba import njit
+import numpy as np
 
 from .law import (_boundary_between, _branch_across, _branch_coeffs, acceleration,
                   branch_of, fold_sample, fourier, illinois_point, illinois_start,
@@ -25,8 +25,9 @@ MAX_SWITCHES_PER_STEP = 8
 @njit(cache=True)
 def rk4_core(lam, rate, dt, s, load, damping, k0, e0, de0, k1, e1, de1, k2, e2, de2):
     """
-    One classical RK4 step in branch ``s`` given the coefficients at the start (0),
-    midpoint (1) and end (2) of the step.
+    Take one classical RK4 step in branch ``s``.
+
+    The coefficients are given at the start (0), midpoint (1) and end (2) of the step.
     """
     a1 = acceleration(lam, rate, s, k0, e0, de0, load, damping)
     l2 = lam + 0.5 * dt * rate
@@ -104,20 +105,46 @@ def build_step_maps(n_steps, phase0, p, harm):
 
 @njit(cache=True)
 def _gap(lam, rate, phase, theta, s, boundary, p, harm):
-    """u - boundary after an RK4 step of size theta in branch s; returns gap, lam, rate."""
+    """Return u - boundary after an RK4 step theta in branch s, and the state there."""
     nl, nr = rk4_free(lam, rate, phase, theta, s, p, harm)
     te, _ = fourier(phase + p[P_W] * theta, harm[4], harm[5])
     return nl - te - boundary, nl, nr
 
 
 @njit(cache=True)
-def _locate(lam, rate, phase, width, s, boundary, g_end, p, harm):
+def hermite_root(u0, m0, u1, m1, level):
+    """
+    Root x in [0, 1] where a cubic Hermite interpolant crosses ``level``.
+
+    The cubic passes through (0, u0), (1, u1) with end slopes m0, m1 (per unit x); a
+    linear guess is refined by Newton iterations.
+    """
+    d = u1 - u0
+    x = (level - u0) / d if d != 0.0 else 0.5
+    for _ in range(4):
+        if not (0.0 < x < 1.0):
+            x = 0.5
+        x2 = x * x
+        x3 = x2 * x
+        h = ((2 * x3 - 3 * x2 + 1) * u0 + (x3 - 2 * x2 + x) * m0 + (-2 * x3 + 3 * x2) * u1
+             + (x3 - x2) * m1 - level)
+        dh = (6 * x2 - 6 * x) * u0 + (3 * x2 - 4 * x + 1) * m0 + (6 * x - 6 * x2) * u1 + (
+            3 * x2 - 2 * x) * m1
+        if dh == 0.0:
+            break
+        x -= h / dh
+    return min(max(x, 1e-12), 1.0 - 1e-12)
+
+
+@njit(cache=True)
+def _locate(lam, rate, phase, width, s, boundary, g_end, guess, p, harm):
     """
     Instant theta in [0, width] where the RK4 solution of branch s reaches ``boundary``.
 
     Illinois iteration on g(theta) = u(theta) - boundary, u(theta) being one RK4 step of
-    size theta; g(0) lies on the side of branch s, g(width) = g_end on the other.  Returns
-    theta and the state there, on the side of branch s.
+    size theta, started from ``guess`` (a Hermite estimate; < 0 for none); g(0) lies on
+    the side of branch s, g(width) = g_end on the other.  Returns theta and the state
+    there, on the side of branch s.
     """
     a = 0.0
     fa = illinois_start(lam - fourier(phase, harm[4], harm[5])[0], boundary, g_end)
@@ -127,33 +154,43 @@ def _locate(lam, rate, phase, width, s, boundary, g_end, p, harm):
     best_l = lam
     best_r = rate
     for _ in range(100):
-        c = illinois_point(a, fa, b, fb)
+        if guess > 0.0:
+            c = guess
+            guess = -1.0
+        else:
+            c = illinois_point(a, fa, b, fb)
         fc, cl, cr = _gap(lam, rate, phase, c, s, boundary, p, harm)
+        if fc == 0.0:
+            return c, cl, cr
         a, fa, b, fb, side, left = illinois_update(a, fa, b, fb, side, c, fc)
         if left:
             best_l = cl
             best_r = cr
-        if b - a <= 4e-16 * width or fc == 0.0:
+        if b - a <= 4e-16 * width:
             break
     return a, best_l, best_r
 
 
 @njit(cache=True)
-def _crossing_step(lam, rate, phase, dt, s, s_end, p, harm, acc, record):
+def _crossing_step(lam, rate, end_lam, end_rate, phase, dt, s, s_end, g0, g1, p, harm, acc,
+                   record):
     """
-    Integrate one fixed step of size dt that changes branch, splitting it at every
-    boundary crossing.  Returns the end state, branch, and the time spent per branch is
-    added to ``acc`` when ``record``.
+    Integrate one fixed step that changes branch, split at every boundary crossing.
+
+    ``end_lam``/``end_rate`` is the step's end state in branch s (the affine map) and
+    ``g0``/``g1`` the grid rows (K, K_back, e, e') at its start and end.  Returns the end
+    state and branch; the time spent in each branch is added to ``acc`` when ``record``.
     """
     w = p[P_W]
     elapsed = 0.0
-    guess = s_end
+    boundary = _boundary_between(s, s_end)
+    g_end = end_lam - g1[2] - boundary
+    guess = dt * hermite_root(lam - g0[2], dt * (rate - g0[3]), end_lam - g1[2],
+                              dt * (end_rate - g1[3]), boundary)
     for _ in range(MAX_SWITCHES_PER_STEP):
-        remaining = dt - elapsed
         here = phase + w * elapsed
-        boundary = _boundary_between(s, guess)
-        g_end, el, er = _gap(lam, rate, here, remaining, s, boundary, p, harm)
-        theta, lam, rate = _locate(lam, rate, here, remaining, s, boundary, g_end, p, harm)
+        theta, lam, rate = _locate(lam, rate, here, dt - elapsed, s, boundary, g_end, guess,
+                                   p, harm)
         if record:
             acc[S_T_DRIVE + 1 - s] += theta
             acc[S_SWITCHES] += 1.0
@@ -161,14 +198,16 @@ def _crossing_step(lam, rate, phase, dt, s, s_end, p, harm, acc, record):
         s = _branch_across(s, boundary)
         remaining = dt - elapsed
         if remaining <= 0.0:
-            break
+            return lam, rate, s
         el, er = rk4_free(lam, rate, phase + w * elapsed, remaining, s, p, harm)
-        te, _ = fourier(phase + w * dt, harm[4], harm[5])
-        guess = branch_of(el - te)
-        if guess == s:
+        guess_branch = branch_of(el - g1[2])
+        if guess_branch == s:
             if record:
                 acc[S_T_DRIVE + 1 - s] += remaining
             return el, er, s
+        boundary = _boundary_between(s, guess_branch)
+        g_end = el - g1[2] - boundary
+        guess = -1.0
     # Too many switches in one step (grazing): finish the step in the last branch.
     remaining = dt - elapsed
     if record:
@@ -214,8 +253,9 @@ def _extremum(acc, l0, r0, l1, r1, dt):
 @njit(cache=True)
 def run_steps(x, n_steps, maps, grid, p, harm, phase0, stride, out, poincare, acc, record):
     """
-    Advance the state ``x`` (see X_* columns) by ``n_steps`` fixed steps of one mesh
-    period / ``maps.shape[1]``.
+    Advance the state ``x`` (X_* columns) by ``n_steps`` fixed steps.
+
+    One step lasts one mesh period / ``maps.shape[1]``.
 
     Every ``stride`` steps (stride > 0) a sample ``[tau, lam, lam', s, F]`` is written to
     ``out`` (F = K_s f_s + c_s (lam' - e'), the dimensionless mesh force of eq. (5)).
@@ -229,10 +269,11 @@ def run_steps(x, n_steps, maps, grid, p, harm, phase0, stride, out, poincare, ac
     rate = x[X_RATE]
     k = int(x[X_INDEX])
     s = int(x[X_BRANCH])
-    tau = x[X_TAU]
+    tau0 = x[X_TAU]
+    tau = tau0
     n_out = 0
     n_poincare = 0
-    for _ in range(n_steps):
+    for i in range(n_steps):
         m = maps[s + 1, k]
         nl = m[0] * lam + m[1] * rate + m[4]
         nr = m[2] * lam + m[3] * rate + m[5]
@@ -242,11 +283,11 @@ def run_steps(x, n_steps, maps, grid, p, harm, phase0, stride, out, poincare, ac
         g = grid[k + 1]
         s_end = branch_of(nl - g[2])
         if s_end != s:
-            nl, nr, s_end = _crossing_step(lam, rate, phase0 + 2.0 * np.pi * k / n_grid,
-                                           dt, s, s_end, p, harm, acc, record)
+            nl, nr, s_end = _crossing_step(lam, rate, nl, nr, phase0 + 2.0 * np.pi * k / n_grid,
+                                           dt, s, s_end, grid[k], g, p, harm, acc, record)
         elif record:
             acc[S_T_DRIVE + 1 - s] += dt
-        tau += dt
+        tau = tau0 + (i + 1) * dt
         if record:
             _extremum(acc, lam, rate, nl, nr, dt)
             fold_sample(acc, nl)
@@ -273,4 +314,3 @@ def run_steps(x, n_steps, maps, grid, p, harm, phase0, stride, out, poincare, ac
     x[X_INDEX] = k
     x[X_BRANCH] = s
     return n_out, n_poincare
-

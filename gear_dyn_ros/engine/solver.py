@@ -84,9 +84,10 @@ class Stats:
 def steps_per_mesh(omega, samples_per_mesh, steps_per_natural_period=128,
                    min_steps_per_mesh=64):
     """
-    RK4 steps per mesh period at frequency ratio W: at least ``steps_per_natural_period``
-    per natural period and ``min_steps_per_mesh`` per mesh period, rounded up to a
-    multiple of ``samples_per_mesh``.
+    Count the RK4 steps per mesh period at frequency ratio W.
+
+    At least ``steps_per_natural_period`` per natural period and ``min_steps_per_mesh``
+    per mesh period, rounded up to a multiple of ``samples_per_mesh``.
     """
     need = max(min_steps_per_mesh, math.ceil(steps_per_natural_period / omega))
     per_sample = max(1, math.ceil(need / samples_per_mesh))

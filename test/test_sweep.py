@@ -1,0 +1,135 @@
+"""Sweeps with continuation, their tables, result files and the period / event analysis."""
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from gear_dyn_ros.analysis.contact import event_rows, jump_rows, runs
+from gear_dyn_ros.analysis.poincare import distinct_points, response_period
+from gear_dyn_ros.analysis.results import load_result, save_result
+from gear_dyn_ros.analysis.sweep import omega_grid, run_sweep, sweep, sweep_grid
+from gear_dyn_ros.config import load_config
+from gear_dyn_ros.model import Dimensionless, dimensionless_model
+from gear_dyn_ros.params import ConfigError
+
+FAST = {'transient': 300, 'record': 40}
+SOFTENING = Dimensionless(damping_ratio=0.05, load=0.1, stiffness_cos=(-0.2, -0.1, -0.05),
+                          te_cos=(0.01, 0.004, 0.002))
+
+
+def test_period_detection_on_known_sequences():
+    a, b, c = [1.0, 0.1], [1.2, -0.3], [0.9, 0.0]
+    assert response_period(np.array([a] * 20)) == 1
+    assert response_period(np.array([a, b] * 10)) == 2
+    assert response_period(np.array([a, b, c, b] * 10)) == 4
+    rng = np.random.default_rng(1)
+    assert response_period(rng.normal(size=(100, 2)), period_max=32) == 0
+    assert len(distinct_points(np.array([a, b, c, b] * 10))) == 3
+
+
+def test_event_table_from_a_synthetic_sweep():
+    omega = np.arange(10) * 0.1 + 0.5
+    sep = np.array([0, 0, 0.2, 0.3, 0, 0, 0.1, 0.1, 0.1, 0])
+    back = np.array([0, 0, 0, 0.05, 0, 0, 0, 0, 0, 0])
+    lo, hi = -omega, omega + 1
+    rows = event_rows('up', omega, lo, hi, sep, back)
+    assert [(r['kind'], r['start_omega'], r['end_omega']) for r in rows] == [
+        ('separation', omega[2], omega[3]), ('separation', omega[6], omega[8]),
+        ('backside', omega[3], omega[3])]
+    assert rows[1]['start_dte_min'] == lo[6] and rows[1]['end_dte_max'] == hi[8]
+    assert runs([True, True, False, True]) == [(0, 1), (3, 3)]
+
+
+def test_jump_detection_finds_the_discontinuity_not_the_slope():
+    omega = np.linspace(0.5, 1.5, 101)
+    smooth = 1.0 + 0.3 * omega
+    dmax = smooth.copy()
+    dmax[60:] += 0.4
+    rows = jump_rows('up', omega, 2 - smooth, dmax)
+    assert len(rows) == 1 and rows[0]['omega_before'] == omega[59]
+
+
+def test_up_and_down_sweeps_show_hysteresis_at_the_softening_resonance():
+    model, _ = dimensionless_model(load_config('nasa_12_36'))
+    omegas = omega_grid(0.9, 1.25, 0.01)
+    res = sweep(model, omegas, settings=FAST, workers=2)
+    up, down = res['up'], res['down']
+    assert np.all(np.diff(up.omega) > 0) and np.all(np.diff(down.omega) < 0)
+    up_max = up.stats['dte_max']
+    down_max = down.stats['dte_max'][::-1]
+    assert np.max(np.abs(up_max - down_max)) > 0.1
+    # Away from the resonance both directions land on the same (unique) response.
+    assert up_max[-1] == pytest.approx(down_max[-1], abs=1e-6)
+    assert up.stats['frac_separation'].max() > 0
+
+
+def test_sweep_continuation_equals_manual_chaining():
+    from gear_dyn_ros.engine import GearSolver
+    omegas = [0.9, 1.0, 1.1]
+    res = run_sweep(SOFTENING, omegas, 'up', FAST)
+    solver = GearSolver(SOFTENING, 0.9)
+    for i, w in enumerate(omegas):
+        solver.set_omega(w)
+        solver.skip(FAST['transient'])
+        points, _, _ = solver.record(FAST['record'])
+        assert np.array_equal(points, res.poincare[i])
+
+
+def test_parallel_and_serial_sweeps_are_identical():
+    omegas = omega_grid(0.9, 1.0, 0.05)
+    par = sweep(SOFTENING, omegas, settings=FAST, workers=2)
+    ser = sweep(SOFTENING, omegas, settings=FAST, workers=1)
+    for d in ('up', 'down'):
+        assert np.array_equal(par[d].poincare, ser[d].poincare)
+
+
+def test_grid_of_sweeps_over_backlash_and_damping():
+    cfg_lo = load_config('nasa_12_36', ['backlash=4e-4', 'damping_ratio=0.05'])
+    cfg_hi = load_config('nasa_12_36', ['backlash=8e-4', 'damping_ratio=0.05'])
+    models = {'lo': dimensionless_model(cfg_lo)[0], 'hi': dimensionless_model(cfg_hi)[0]}
+    out = sweep_grid(models, [0.5, 1.0], settings=FAST, workers=2)
+    assert set(out) == {'lo', 'hi'} and set(out['lo']) == {'up', 'down'}
+    # Larger backlash: smaller dimensionless load, lower mean lambda bar.
+    assert out['hi']['up'].stats['dte_mean'][0] < out['lo']['up'].stats['dte_mean'][0]
+
+
+def test_result_file_round_trip_and_tables(tmp_path):
+    omegas = omega_grid(0.9, 1.2, 0.05)
+    res = sweep(SOFTENING, omegas, settings=FAST, workers=1)
+    path = save_result(tmp_path, res, {'model': SOFTENING.as_dict(), 'solver': FAST})
+    back, meta = load_result(path)
+    for d in ('up', 'down'):
+        assert np.array_equal(back[d].poincare, res[d].poincare)
+        assert np.array_equal(back[d].stats['period'], res[d].stats['period'])
+    assert meta['solver'] == FAST and 'numba' in meta['versions']
+    with open(tmp_path / 'summary.csv') as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == 2 * len(omegas)
+    assert {'direction', 'omega', 'dte_min', 'dte_max', 'dte_mean', 'dte_rms', 'frac_drive',
+            'frac_separation', 'frac_backside', 'period'} <= set(rows[0])
+    with open(tmp_path / 'poincare.csv') as fh:
+        prow = list(csv.DictReader(fh))
+    assert len(prow) == 2 * len(omegas) * FAST['record']
+    assert float(prow[0]['dte']) == res['up'].poincare[0, 0, 0]
+    with open(tmp_path / 'events.csv') as fh:
+        header = next(csv.reader(fh))
+    assert header == ['direction', 'kind', 'start_omega', 'start_dte_min', 'start_dte_max',
+                      'end_omega', 'end_dte_min', 'end_dte_max']
+    json.loads((tmp_path / 'result.json').read_text())
+
+
+def test_bad_omega_ranges():
+    with pytest.raises(ConfigError, match='stop 0.5 is below start 1.0'):
+        omega_grid(1.0, 0.5, 0.1)
+    with pytest.raises(ConfigError, match='step: invalid value 0.0'):
+        omega_grid(0.5, 1.0, 0.0)
+    with pytest.raises(ConfigError, match="direction: invalid value 'sideways'"):
+        run_sweep(SOFTENING, [1.0], 'sideways')
+
+
+def test_not_a_result_file(tmp_path):
+    (tmp_path / 'result.json').write_text('{"format": "other"}')
+    with pytest.raises(ConfigError, match='not a gear_dyn_ros sweep result'):
+        load_result(tmp_path)
