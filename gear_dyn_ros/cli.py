@@ -68,7 +68,8 @@ def _add_model_options(p):
     p.add_argument('--samples-per-mesh', type=int, default=32,
                    help='samples per mesh period (default 32)')
     p.add_argument('--steps-per-natural-period', type=_positive_int(
-        'steps_per_natural_period'), default=128, help='RK4 resolution (default 128)')
+        'steps_per_natural_period'), default=512, help='RK4 steps per natural period '
+        '(default 512)')
 
 
 def build_parser():

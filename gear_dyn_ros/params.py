@@ -142,9 +142,9 @@ DIMENSIONLESS = _table(
 SOLVER = _table(
     ParamSpec('method', 'choice', '', 'Integrator', choices=('rk4', 'dopri5'),
               default='rk4'),
-    ParamSpec('steps_per_natural_period', 'int', '', 'RK4 resolution: steps per mesh '
-              'period = max(min_steps_per_mesh, ceil(this / W))', low=8, high=100000,
-              default=128),
+    ParamSpec('steps_per_natural_period', 'int', '', 'RK4 resolution: RK4 steps per mesh '
+              'period >= max(min_steps_per_mesh, ceil(this / W))', low=8, high=100000,
+              default=512),
     ParamSpec('min_steps_per_mesh', 'int', '', 'Lower bound of RK4 steps per mesh period',
               low=8, high=100000, default=64),
     ParamSpec('rtol', 'float', '', 'DOPRI5 relative tolerance', low=1e-14, high=1e-2,

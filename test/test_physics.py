@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from gear_dyn_ros.engine import GearSolver
+from gear_dyn_ros.engine import GearSolver, steps_per_mesh
 from gear_dyn_ros.engine.law import _branch_coeffs, acceleration, branch_of, mesh_state
 from gear_dyn_ros.engine.law import P_LOAD
 from gear_dyn_ros.engine.reference import poincare_points
@@ -101,11 +101,14 @@ def energy_drift(steps_per_natural_period):
     return np.max(np.abs(energy(samples.dte, samples.dte_rate, 2.0) - e0)) / e0
 
 
-def test_undamped_in_contact_energy_is_conserved_to_fourth_order():
+def test_undamped_in_contact_energy_is_conserved_to_the_integrators_order():
     coarse, fine = energy_drift(64), energy_drift(128)
     assert coarse < 1e-4
-    # RK4 energy error per unit time ~ h^4 (dissipative RK4: drift is monotone).
-    assert 12.0 < coarse / fine < 20.0
+    n_coarse, n_fine = (np.prod(steps_per_mesh(0.9, 32, n, 8)) for n in (64, 128))
+    order = np.log(coarse / fine) / np.log(n_fine / n_coarse)
+    # RK4 on the linear oscillator: |R(ih)| = 1 - h^6/144, energy drift over a fixed time
+    # ~ h^5 (at least the order 4 of the method).
+    assert 4.5 < order < 5.5
 
 
 SEPARATING = Dimensionless(damping_ratio=0.05, load=0.1, stiffness_cos=(-0.2, -0.1, -0.05),

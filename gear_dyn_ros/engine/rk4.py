@@ -59,19 +59,22 @@ def rk4_free(lam, rate, phase, dt, s, p, harm):
 
 
 @njit(cache=True)
-def build_step_maps(n_steps, phase0, p, harm):
+def build_step_maps(n_steps, substeps, phase0, p, harm):
     """
     Tabulate one mesh period of fixed RK4 steps as affine maps.
 
-    Returns ``maps`` (3, n_steps, 6) with ``[A00, A01, A10, A11, c0, c1]`` for branch index
-    s + 1, and ``grid`` (n_steps + 1, 4) with K_drive, K_back, e, de/dtau at the step
-    boundaries phi_k = phase0 + 2 pi k / n_steps.
+    Each of the ``n_steps`` macro steps is the composition of ``substeps`` RK4 steps of
+    size h = 2 pi / (W n_steps substeps); applying its map equals taking those RK4 steps
+    (to round-off).  Returns ``maps`` (3, n_steps, 6) with ``[A00, A01, A10, A11, c0, c1]``
+    for branch index s + 1, and ``grid`` (n_steps + 1, 4) with K_drive, K_back, e,
+    de/dtau at the macro-step boundaries phi_k = phase0 + 2 pi k / n_steps.
     """
     w = p[P_W]
-    dphi = 2.0 * np.pi / n_steps
-    dt = dphi / w
-    half = np.empty((2 * n_steps + 1, 4))
-    for i in range(2 * n_steps + 1):
+    n_fine = n_steps * substeps
+    dphi = 2.0 * np.pi / n_fine
+    h = dphi / w
+    half = np.empty((2 * n_fine + 1, 4))
+    for i in range(2 * n_fine + 1):
         kd, kb, te, dte = mesh_state(phase0 + 0.5 * dphi * i, p, harm)
         half[i, 0] = kd
         half[i, 1] = kb
@@ -80,26 +83,32 @@ def build_step_maps(n_steps, phase0, p, harm):
     maps = np.empty((3, n_steps, 6))
     load = p[P_LOAD]
     for k in range(n_steps):
-        i0 = 2 * k
         for s in range(-1, 2):
-            k0, damping = _branch_coeffs(s, half[i0, 0], half[i0, 1], p)
-            k1, _ = _branch_coeffs(s, half[i0 + 1, 0], half[i0 + 1, 1], p)
-            k2, _ = _branch_coeffs(s, half[i0 + 2, 0], half[i0 + 2, 1], p)
-            args = (dt, s, load, damping,
-                    k0, half[i0, 2], half[i0, 3],
-                    k1, half[i0 + 1, 2], half[i0 + 1, 3],
-                    k2, half[i0 + 2, 2], half[i0 + 2, 3])
-            c0, c1 = rk4_core(0.0, 0.0, *args)
-            x0, x1 = rk4_core(1.0, 0.0, *args)
-            v0, v1 = rk4_core(0.0, 1.0, *args)
+            m00, m01, m10, m11, q0, q1 = 1.0, 0.0, 0.0, 1.0, 0.0, 0.0
+            for j in range(substeps):
+                i0 = 2 * (k * substeps + j)
+                k0, damping = _branch_coeffs(s, half[i0, 0], half[i0, 1], p)
+                k1, _ = _branch_coeffs(s, half[i0 + 1, 0], half[i0 + 1, 1], p)
+                k2, _ = _branch_coeffs(s, half[i0 + 2, 0], half[i0 + 2, 1], p)
+                args = (h, s, load, damping,
+                        k0, half[i0, 2], half[i0, 3],
+                        k1, half[i0 + 1, 2], half[i0 + 1, 3],
+                        k2, half[i0 + 2, 2], half[i0 + 2, 3])
+                c0, c1 = rk4_core(0.0, 0.0, *args)
+                x0, x1 = rk4_core(1.0, 0.0, *args)
+                v0, v1 = rk4_core(0.0, 1.0, *args)
+                a00, a01, a10, a11 = x0 - c0, v0 - c0, x1 - c1, v1 - c1
+                m00, m01, m10, m11 = (a00 * m00 + a01 * m10, a00 * m01 + a01 * m11,
+                                      a10 * m00 + a11 * m10, a10 * m01 + a11 * m11)
+                q0, q1 = a00 * q0 + a01 * q1 + c0, a10 * q0 + a11 * q1 + c1
             row = maps[s + 1, k]
-            row[0] = x0 - c0
-            row[1] = v0 - c0
-            row[2] = x1 - c1
-            row[3] = v1 - c1
-            row[4] = c0
-            row[5] = c1
-    grid = half[::2].copy()
+            row[0] = m00
+            row[1] = m01
+            row[2] = m10
+            row[3] = m11
+            row[4] = q0
+            row[5] = q1
+    grid = half[::2 * substeps].copy()
     return maps, grid
 
 
@@ -172,21 +181,21 @@ def _locate(lam, rate, phase, width, s, boundary, g_end, guess, p, harm):
 
 
 @njit(cache=True)
-def _crossing_step(lam, rate, end_lam, end_rate, phase, dt, s, s_end, g0, g1, p, harm, acc,
-                   record):
+def _crossing_step(lam, rate, end_lam, end_rate, phase, dt, s, s_end, e0, de0, e1, de1, p,
+                   harm, acc, record):
     """
     Integrate one fixed step that changes branch, split at every boundary crossing.
 
-    ``end_lam``/``end_rate`` is the step's end state in branch s (the affine map) and
-    ``g0``/``g1`` the grid rows (K, K_back, e, e') at its start and end.  Returns the end
+    ``end_lam``/``end_rate`` is the step's end state in branch s, ``e0``, ``de0``, ``e1``,
+    ``de1`` the transmission error and its rate at the start and end of the step.  Returns the end
     state and branch; the time spent in each branch is added to ``acc`` when ``record``.
     """
     w = p[P_W]
     elapsed = 0.0
     boundary = _boundary_between(s, s_end)
-    g_end = end_lam - g1[2] - boundary
-    guess = dt * hermite_root(lam - g0[2], dt * (rate - g0[3]), end_lam - g1[2],
-                              dt * (end_rate - g1[3]), boundary)
+    g_end = end_lam - e1 - boundary
+    guess = dt * hermite_root(lam - e0, dt * (rate - de0), end_lam - e1, dt * (end_rate - de1),
+                              boundary)
     for _ in range(MAX_SWITCHES_PER_STEP):
         here = phase + w * elapsed
         theta, lam, rate = _locate(lam, rate, here, dt - elapsed, s, boundary, g_end, guess,
@@ -200,13 +209,13 @@ def _crossing_step(lam, rate, end_lam, end_rate, phase, dt, s, s_end, g0, g1, p,
         if remaining <= 0.0:
             return lam, rate, s
         el, er = rk4_free(lam, rate, phase + w * elapsed, remaining, s, p, harm)
-        guess_branch = branch_of(el - g1[2])
+        guess_branch = branch_of(el - e1)
         if guess_branch == s:
             if record:
                 acc[S_T_DRIVE + 1 - s] += remaining
             return el, er, s
         boundary = _boundary_between(s, guess_branch)
-        g_end = el - g1[2] - boundary
+        g_end = el - e1 - boundary
         guess = -1.0
     # Too many switches in one step (grazing): finish the step in the last branch.
     remaining = dt - elapsed
@@ -218,32 +227,85 @@ def _crossing_step(lam, rate, end_lam, end_rate, phase, dt, s, s_end, g0, g1, p,
 
 
 @njit(cache=True)
-def _extremum(acc, l0, r0, l1, r1, dt):
-    """Fold the extremum of the cubic Hermite interpolant over one step into min/max."""
-    if r0 * r1 >= 0.0:
-        return
-    # Hermite cubic in x in [0, 1]: derivative is a quadratic in x.
-    d = l1 - l0
-    qa = 3.0 * (dt * (r0 + r1) - 2.0 * d)
-    qb = 2.0 * (3.0 * d - dt * (2.0 * r0 + r1))
-    qc = dt * r0
+def _crossing_macro(lam, rate, phase, h, substeps, s, p, harm, acc, record):
+    """
+    Integrate a macro step that may change branch as its ``substeps`` RK4 steps.
+
+    Each RK4 step of size h is split at its boundary crossings.  Returns the end state
+    and branch.
+    """
+    w = p[P_W]
+    e0, de0 = fourier(phase, harm[4], harm[5])
+    de0 *= w
+    for j in range(substeps):
+        here = phase + w * h * j
+        el, er = rk4_free(lam, rate, here, h, s, p, harm)
+        e1, de1 = fourier(here + w * h, harm[4], harm[5])
+        de1 *= w
+        s_end = branch_of(el - e1)
+        if s_end != s:
+            el, er, s_end = _crossing_step(lam, rate, el, er, here, h, s, s_end, e0, de0, e1,
+                                           de1, p, harm, acc, record)
+        elif record:
+            acc[S_T_DRIVE + 1 - s] += h
+        lam, rate, s = el, er, s_end
+        e0, de0 = e1, de1
+    return lam, rate, s
+
+
+@njit(cache=True)
+def hermite_extremum(u0, m0, u1, m1):
+    """
+    Interior extremum of the cubic Hermite interpolant on x in [0, 1].
+
+    The cubic passes through (0, u0), (1, u1) with end slopes m0, m1 per unit x; the
+    result is NaN when the slopes do not change sign.
+    """
+    if m0 * m1 >= 0.0:
+        return np.nan
+    d = u1 - u0
+    qa = 3.0 * (m0 + m1 - 2.0 * d)
+    qb = 2.0 * (3.0 * d - 2.0 * m0 - m1)
+    qc = m0
     if qa == 0.0:
         x = -qc / qb if qb != 0.0 else 0.5
     else:
-        disc = qb * qb - 4.0 * qa * qc
-        if disc < 0.0:
-            disc = 0.0
-        sq = np.sqrt(disc)
+        sq = np.sqrt(max(qb * qb - 4.0 * qa * qc, 0.0))
         x = (-qb + sq) / (2.0 * qa)
         if not (0.0 <= x <= 1.0):
             x = (-qb - sq) / (2.0 * qa)
     if not (0.0 <= x <= 1.0):
+        return np.nan
+    x2 = x * x
+    x3 = x2 * x
+    return ((2 * x3 - 3 * x2 + 1) * u0 + (x3 - 2 * x2 + x) * m0 + (-2 * x3 + 3 * x2) * u1
+            + (x3 - x2) * m1)
+
+
+@njit(cache=True)
+def grazes(s, u0, m0, u1, m1):
+    """
+    Whether u leaves branch s and returns within one step.
+
+    True when the Hermite interpolant of u (end values u0, u1, slopes m0, m1 per step)
+    has an interior extremum beyond a boundary of s although both ends are inside it.
+    """
+    v = hermite_extremum(u0, m0, u1, m1)
+    if np.isnan(v):
+        return False
+    if s == 1:
+        return v <= 1.0
+    if s == -1:
+        return v >= -1.0
+    return v > 1.0 or v < -1.0
+
+
+@njit(cache=True)
+def _extremum(acc, l0, r0, l1, r1, dt):
+    """Fold the extremum of the cubic Hermite interpolant over one step into min/max."""
+    v = hermite_extremum(l0, dt * r0, l1, dt * r1)
+    if np.isnan(v):
         return
-    h00 = 2 * x ** 3 - 3 * x ** 2 + 1
-    h10 = x ** 3 - 2 * x ** 2 + x
-    h01 = -2 * x ** 3 + 3 * x ** 2
-    h11 = x ** 3 - x ** 2
-    v = h00 * l0 + h10 * dt * r0 + h01 * l1 + h11 * dt * r1
     if v < acc[S_MIN]:
         acc[S_MIN] = v
     if v > acc[S_MAX]:
@@ -251,11 +313,15 @@ def _extremum(acc, l0, r0, l1, r1, dt):
 
 
 @njit(cache=True)
-def run_steps(x, n_steps, maps, grid, p, harm, phase0, stride, out, poincare, acc, record):
+def run_steps(x, n_steps, maps, grid, substeps, p, harm, phase0, stride, out, poincare, acc,
+              record):
     """
     Advance the state ``x`` (X_* columns) by ``n_steps`` fixed steps.
 
-    One step lasts one mesh period / ``maps.shape[1]``.
+    One (macro) step lasts one mesh period / ``maps.shape[1]`` and is ``substeps`` RK4
+    steps; a macro step that ends in another branch, or whose Hermite interpolant of u
+    leaves the branch and comes back, is integrated sub-step by sub-step with event
+    location.
 
     Every ``stride`` steps (stride > 0) a sample ``[tau, lam, lam', s, F]`` is written to
     ``out`` (F = K_s f_s + c_s (lam' - e'), the dimensionless mesh force of eq. (5)).
@@ -281,10 +347,12 @@ def run_steps(x, n_steps, maps, grid, p, harm, phase0, stride, out, poincare, ac
         if k_end == n_grid:
             k_end = 0
         g = grid[k + 1]
+        g0 = grid[k]
         s_end = branch_of(nl - g[2])
-        if s_end != s:
-            nl, nr, s_end = _crossing_step(lam, rate, nl, nr, phase0 + 2.0 * np.pi * k / n_grid,
-                                           dt, s, s_end, grid[k], g, p, harm, acc, record)
+        if s_end != s or grazes(s, lam - g0[2], dt * (rate - g0[3]), nl - g[2],
+                                dt * (nr - g[3])):
+            nl, nr, s_end = _crossing_macro(lam, rate, phase0 + 2.0 * np.pi * k / n_grid,
+                                            dt / substeps, substeps, s, p, harm, acc, record)
         elif record:
             acc[S_T_DRIVE + 1 - s] += dt
         tau = tau0 + (i + 1) * dt

@@ -24,6 +24,8 @@ from .law import (branch_of, new_stats, O_BRANCH, O_FORCE, O_LAM, O_RATE, O_SIZE
 from ..params import ConfigError, SOLVER
 
 MAX_STEPS_PER_MESH = 2 ** 20
+#: Macro-grid points per natural period (tables, statistics, grazing checks).
+GRID_PER_NATURAL_PERIOD = 64
 
 
 @dataclass
@@ -81,17 +83,22 @@ class Stats:
                    int(acc[S_SWITCHES]))
 
 
-def steps_per_mesh(omega, samples_per_mesh, steps_per_natural_period=128,
+def steps_per_mesh(omega, samples_per_mesh, steps_per_natural_period=512,
                    min_steps_per_mesh=64):
     """
-    Count the RK4 steps per mesh period at frequency ratio W.
+    Choose the macro-step grid and the RK4 sub-steps per macro step at ratio W.
 
-    At least ``steps_per_natural_period`` per natural period and ``min_steps_per_mesh``
-    per mesh period, rounded up to a multiple of ``samples_per_mesh``.
+    The macro grid (where maps are tabulated, statistics folded and samples taken) has at
+    least :data:`GRID_PER_NATURAL_PERIOD` points per natural period and
+    ``min_steps_per_mesh`` per mesh period, rounded up to a multiple of
+    ``samples_per_mesh``; each macro step holds enough RK4 sub-steps for at least
+    ``steps_per_natural_period`` RK4 steps per natural period.  Returns
+    ``(n_macro, substeps)``; RK4 steps per mesh period = n_macro * substeps.
     """
+    grid = max(min_steps_per_mesh, math.ceil(GRID_PER_NATURAL_PERIOD / omega))
+    n_macro = max(1, math.ceil(grid / samples_per_mesh)) * samples_per_mesh
     need = max(min_steps_per_mesh, math.ceil(steps_per_natural_period / omega))
-    per_sample = max(1, math.ceil(need / samples_per_mesh))
-    return per_sample * samples_per_mesh
+    return n_macro, max(1, math.ceil(need / n_macro))
 
 
 class GearSolver:
@@ -202,16 +209,16 @@ class GearSolver:
     # -- kernels ------------------------------------------------------------------------
     def _rk4_tables(self):
         if self._tables is None:
-            n = steps_per_mesh(self.omega, self.samples_per_mesh,
-                               self.settings['steps_per_natural_period'],
-                               self.settings['min_steps_per_mesh'])
-            if n > MAX_STEPS_PER_MESH:
-                raise ConfigError(f'omega: {self.omega!r} needs {n} RK4 steps per mesh period '
-                                  f'(limit {MAX_STEPS_PER_MESH}); use a larger W')
+            n, sub = steps_per_mesh(self.omega, self.samples_per_mesh,
+                                    self.settings['steps_per_natural_period'],
+                                    self.settings['min_steps_per_mesh'])
+            if n * sub > MAX_STEPS_PER_MESH:
+                raise ConfigError(f'omega: {self.omega!r} needs {n * sub} RK4 steps per mesh '
+                                  f'period (limit {MAX_STEPS_PER_MESH}); use a larger W')
             p = self.model.kernel_params(self.omega)
             harm = self.model.harmonics()
-            maps, grid = rk4.build_step_maps(n, self.phase0, p, harm)
-            self._tables = (n, maps, grid, p, harm)
+            maps, grid = rk4.build_step_maps(n, sub, self.phase0, p, harm)
+            self._tables = (n, sub, maps, grid, p, harm)
         return self._tables
 
     def _run(self, n_samples, store, poincare, acc, record):
@@ -220,12 +227,12 @@ class GearSolver:
         if n_samples == 0:
             return out, 0
         if self.method == 'rk4':
-            n, maps, grid, p, harm = self._rk4_tables()
+            n, sub, maps, grid, p, harm = self._rk4_tables()
             per = n // self.samples_per_mesh
             self.x[X_INDEX] *= per
             stride = per if store else 0
             try:
-                _, n_p = rk4.run_steps(self.x, n_samples * per, maps, grid, p, harm,
+                _, n_p = rk4.run_steps(self.x, n_samples * per, maps, grid, sub, p, harm,
                                        self.phase0, stride, out, poincare, acc, record)
             finally:
                 self.x[X_INDEX] = round(self.x[X_INDEX] / per)

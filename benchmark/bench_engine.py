@@ -1,0 +1,104 @@
+"""
+Engine benchmark: our event-exact RK4 against scipy's Radau, and a full up/down sweep.
+
+Run: ``.venv/bin/python benchmark/bench_engine.py`` (after ``scripts/run.sh test`` or
+``main`` has built the venv).  Prints, in one run on this machine:
+
+1. One frequency point of the NASA preset: time per mesh period and Poincare-point error
+   against a tight reference (DOPRI5, rtol 1e-13) for scipy solve_ivp Radau (rtol 1e-8,
+   the paper's method family, with the same event restarts) and for ours; the speed ratio.
+2. A full sweep of 300 frequencies up and 300 down, 1200 mesh periods each, in parallel:
+   wall time; and the largest Poincare-point difference to the same sweep at 8x the
+   resolution, over the frequencies where both give a periodic response (on chaotic
+   responses trajectories diverge by nature and no pointwise accuracy exists).
+"""
+
+import argparse
+import os
+import platform
+import time
+
+import numpy as np
+
+from gear_dyn_ros.analysis.sweep import sweep
+from gear_dyn_ros.config import load_config
+from gear_dyn_ros.engine import GearSolver
+from gear_dyn_ros.engine.reference import poincare_points
+from gear_dyn_ros.model import dimensionless_model
+
+
+def one_point(model, omega, n_compare, n_timing):
+    """Accuracy on n_compare periods and timing of each integrator; returns a report."""
+    ref_solver = GearSolver(model, omega, method='dopri5', rtol=1e-13, atol=1e-15)
+    ref = ref_solver.record(n_compare)[0]
+
+    t0 = time.perf_counter()
+    radau, nfev = poincare_points(model, omega, n_compare, method='Radau', rtol=1e-8,
+                                  atol=1e-10)
+    t_radau = (time.perf_counter() - t0) / n_compare
+
+    ours = GearSolver(model, omega)
+    ours.skip(1)  # compile / load the kernel cache outside the timing
+    ours = GearSolver(model, omega)
+    err_ours = np.max(np.abs(ours.record(n_compare)[0] - ref))
+    timed = GearSolver(model, omega)
+    t0 = time.perf_counter()
+    timed.skip(n_timing - 200)
+    timed.record(200)
+    t_ours = (time.perf_counter() - t0) / n_timing
+    return {'omega': omega, 'radau_s_per_period': t_radau,
+            'radau_error': np.max(np.abs(radau - ref)), 'radau_nfev': nfev,
+            'ours_s_per_period': t_ours, 'ours_error': err_ours,
+            'ratio': t_radau / t_ours}
+
+
+def full_sweep(model, n_omega, workers):
+    """Time a full sweep and measure its accuracy against an 8x finer sweep."""
+    omegas = np.linspace(0.2, 3.2, n_omega)
+    settings = {'transient': 1000, 'record': 200}
+    sweep(model, omegas[:2], settings={'transient': 1, 'record': 1}, workers=1)  # warm
+    t0 = time.perf_counter()
+    res = sweep(model, omegas, settings=settings, workers=workers)
+    wall = time.perf_counter() - t0
+    fine = sweep(model, omegas, settings=dict(settings, steps_per_natural_period=1024),
+                 workers=workers)
+    worst, n_periodic = 0.0, 0
+    for d in ('up', 'down'):
+        a, b = res[d], fine[d]
+        periodic = (a.stats['period'] > 0) & (a.stats['period'] == b.stats['period'])
+        n_periodic += int(periodic.sum())
+        if periodic.any():
+            worst = max(worst, float(np.max(np.abs(a.poincare[periodic]
+                                                   - b.poincare[periodic]))))
+    return {'wall_s': wall, 'n_omega': n_omega, 'max_poincare_diff': worst,
+            'periodic_points': n_periodic, 'of': 2 * n_omega,
+            'per_direction_s': {d: r.elapsed_s for d, r in res.items()}}
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    parser.add_argument('--compare-periods', type=int, default=40)
+    parser.add_argument('--omegas', type=float, nargs='+', default=[0.5, 1.0, 2.0])
+    parser.add_argument('--sweep-points', type=int, default=300)
+    parser.add_argument('--workers', type=int, default=2)
+    args = parser.parse_args()
+    model, _ = dimensionless_model(load_config('nasa_12_36'))
+    print(f'machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, '
+          f'Python {platform.python_version()}')
+    print('1. one frequency point, NASA preset (forward flank)')
+    for w in args.omegas:
+        r = one_point(model, w, args.compare_periods, 1200)
+        print(f"   W = {w}: Radau rtol 1e-8 {r['radau_s_per_period'] * 1e3:8.2f} ms/period, "
+              f"error {r['radau_error']:.1e} | ours {r['ours_s_per_period'] * 1e6:6.2f} "
+              f"us/period, error {r['ours_error']:.1e} | ratio {r['ratio']:,.0f}x")
+    print(f'2. full sweep, {args.sweep_points} frequencies up and down, 1200 mesh periods '
+          f'each, {args.workers} processes')
+    s = full_sweep(model, args.sweep_points, args.workers)
+    print(f"   wall time {s['wall_s']:.2f} s (up {s['per_direction_s']['up']:.2f} s, down "
+          f"{s['per_direction_s']['down']:.2f} s)")
+    print(f"   max Poincare difference to the 8x finer sweep: {s['max_poincare_diff']:.1e} "
+          f"over {s['periodic_points']} of {s['of']} periodic frequency points")
+
+
+if __name__ == '__main__':
+    main()
