@@ -27,6 +27,7 @@ setup(
     entry_points={
         'console_scripts': [
             'gear-dyn = gear_dyn_ros.cli:entry',
+            'sim_node = gear_dyn_ros.ros.sim_node:main',
         ],
     },
 )

@@ -166,6 +166,43 @@ SOLVER = _table(
 )
 
 
+#: Parameters of the ROS node ``gear_dyn_sim`` (executable ``sim_node``).
+NODE = _table(
+    ParamSpec('gear_pair', 'str', '', 'Gear-pair preset name or YAML path (physical model)',
+              read_only=True, default='nasa_12_36'),
+    ParamSpec('backlash', 'float', 'm', 'Total backlash along the line of action, 2b; '
+              '0.0 keeps the gear-pair file value', low=0.0, default=0.0),
+    ParamSpec('damping_ratio', 'float', '', 'Mesh damping ratio zeta; -1.0 keeps the file '
+              'value', low=-1.0, high=1.0, high_open=True, default=-1.0),
+    ParamSpec('real_time_factor', 'float', '', 'Simulated / wall time; 0.0 runs as fast as '
+              'possible', low=0.0, high=1000.0, default=1.0),
+    ParamSpec('samples_per_mesh', 'int', '', 'Samples per mesh period on the streams',
+              low=1, high=1024, read_only=True, default=32),
+    ParamSpec('initial_speed_rpm', 'float', 'rpm', 'Pinion speed at start (sign: flank)',
+              low=-1e6, high=1e6, read_only=True, default=1000.0),
+    ParamSpec('initial_torque_nm', 'float', 'N m', 'Pinion torque at start', low=0.0,
+              high=1e7, read_only=True, default=537.12),
+    ParamSpec('max_speed_rate', 'float', 'rpm/s', 'Largest change of pinion speed per '
+              'simulated second', default=5000.0, low=0.0, low_open=True),
+    ParamSpec('min_speed_rpm', 'float', 'rpm', 'Smallest |speed| accepted; a reversal jumps '
+              'from +min to -min', default=10.0, low=0.0, low_open=True, read_only=True),
+    ParamSpec('max_speed_rpm', 'float', 'rpm', 'Largest |speed| accepted', default=60000.0,
+              low=0.0, low_open=True, read_only=True),
+    ParamSpec('max_torque_nm', 'float', 'N m', 'Largest torque accepted', default=5000.0,
+              low=0.0, low_open=True, read_only=True),
+    ParamSpec('timer_period', 'float', 's', 'Wall period of the simulation timer',
+              default=0.01, low=0.0005, high=1.0, read_only=True),
+    ParamSpec('fast_chunk', 'float', 's', 'Simulated time per tick when real_time_factor '
+              'is 0.0', default=0.05, low=1e-4, high=10.0),
+    ParamSpec('publish_clock', 'bool', '', 'Publish /clock (simulated time, ~100 Hz)',
+              default=True, read_only=True),
+    ParamSpec('record.path', 'str', '', 'MCAP bag to write; empty: no recording',
+              default='', read_only=True),
+    ParamSpec('record.flush_period', 'float', 's', 'Wall seconds between bag chunk flushes',
+              default=1.0, low=0.05, high=60.0, read_only=True),
+)
+
+
 def markdown_table(table, columns=('name', 'kind', 'unit', 'allowed', 'default',
                                    'description')):
     """Render a spec table as a Markdown table (for the README)."""
@@ -185,5 +222,5 @@ def markdown_table(table, columns=('name', 'kind', 'unit', 'allowed', 'default',
 
 if __name__ == '__main__':
     for title, tab in (('Physical gear pair', PHYSICAL), ('Dimensionless', DIMENSIONLESS),
-                       ('Solver', SOLVER)):
+                       ('Solver', SOLVER), ('sim_node', NODE)):
         print(f'### {title}\n\n{markdown_table(tab)}\n')

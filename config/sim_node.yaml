@@ -1,0 +1,20 @@
+# Parameters of gear_dyn_sim (executable sim_node). Every float has a decimal point.
+/**:
+  ros__parameters:
+    gear_pair: nasa_12_36          # preset name or path of a 'model: physical' file
+    backlash: 0.0                  # m, total along the line of action (2b); 0.0: file value
+    damping_ratio: -1.0            # zeta; -1.0: file value
+    real_time_factor: 1.0          # 0.0: as fast as possible
+    samples_per_mesh: 32
+    initial_speed_rpm: 1000.0      # pinion; negative: reverse flank
+    initial_torque_nm: 537.12      # pinion
+    max_speed_rate: 5000.0         # rpm per simulated second
+    min_speed_rpm: 10.0
+    max_speed_rpm: 60000.0
+    max_torque_nm: 5000.0
+    timer_period: 0.01             # s of wall time
+    fast_chunk: 0.05               # s simulated per tick at real_time_factor 0.0
+    publish_clock: true
+    record:
+      path: ''                     # MCAP bag to write; empty: no recording
+      flush_period: 1.0            # s of wall time between chunk flushes
