@@ -97,7 +97,7 @@ def message_definition(msg_type):
 
 
 def type_hash(msg_type):
-    """The RIHS01 type hash of a message type, from its installed type description."""
+    """Return the RIHS01 type hash of a message type, from its installed description."""
     pkg, _, name = msg_type.split('/')
     try:
         desc = json.loads(_msg_file(pkg, name, '.json').read_text())

@@ -108,7 +108,7 @@ class RealtimeSimulation:
 
     # -- model --------------------------------------------------------------------------
     def flank_name(self):
-        """Loaded flank for the current speed sign."""
+        """Return the loaded flank for the current speed sign."""
         return 'reverse' if self.speed < 0 else 'forward'
 
     def _build(self, reset=False):
@@ -213,7 +213,7 @@ class RealtimeSimulation:
                       (sign * self.torque, mesh_torque))
 
     def omega_ratio(self):
-        """Current W."""
+        """Return the current frequency ratio W."""
         return self.solver.omega
 
     def describe(self):

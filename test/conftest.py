@@ -25,3 +25,48 @@ def run_cli():
 @pytest.fixture
 def literature_yaml():
     return ROOT / 'config' / 'literature_example.yaml'
+
+
+# Every ROS process of this test run stays on this machine, in its own DDS domain.
+os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+os.environ.setdefault('ROS_DOMAIN_ID', str(10 + os.getpid() % 200))
+os.environ.pop('RMW_IMPLEMENTATION', None)
+
+
+@pytest.fixture(scope='session')
+def ros_prefix(tmp_path_factory):
+    """Build this package with colcon into a temporary workspace; its install prefix."""
+    from rosutil import colcon_build
+    return colcon_build(tmp_path_factory.mktemp('ws'))
+
+
+@pytest.fixture
+def ros_client():
+    """Give a test-side rclpy node in its own Context, and its executor."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    node = rclpy.create_node('gear_dyn_test_client', context=ctx)
+    executor = SingleThreadedExecutor(context=ctx)
+    executor.add_node(node)
+    yield node, executor
+    executor.shutdown()
+    node.destroy_node()
+    rclpy.shutdown(context=ctx)
+
+
+@pytest.fixture
+def start_node(ros_prefix, tmp_path):
+    """Start sim_node processes (stopped with SIGINT at teardown)."""
+    from rosutil import NodeProcess
+    started = []
+
+    def start(*params, executable='sim_node'):
+        proc = NodeProcess(ros_prefix, executable, params,
+                           log_path=tmp_path / f'{executable}_{len(started)}.log')
+        started.append(proc)
+        return proc
+    yield start
+    for proc in started:
+        proc.stop()

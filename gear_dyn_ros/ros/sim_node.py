@@ -12,7 +12,7 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 import numpy as np
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rcl_interfaces.msg import ParameterDescriptor
 from rcl_interfaces.msg import SetParametersResult
 import rclpy
 from rclpy.executors import ExternalShutdownException
@@ -34,16 +34,14 @@ MAX_TICK_S = 0.25
 
 
 def descriptor(spec):
-    """ParameterDescriptor of a spec row: description with unit, range, read-only."""
-    text = spec.description + (f' [{spec.unit}]' if spec.unit else '')
-    d = ParameterDescriptor(description=text, read_only=spec.read_only)
-    if spec.kind == 'float' and spec.low is not None and spec.high is not None:
-        d.floating_point_range = [FloatingPointRange(from_value=float(spec.low),
-                                                     to_value=float(spec.high), step=0.0)]
-    if spec.kind == 'int' and spec.low is not None and spec.high is not None:
-        d.integer_range = [IntegerRange(from_value=int(spec.low), to_value=int(spec.high),
-                                        step=1)]
-    return d
+    """
+    Build the ParameterDescriptor of a spec row: description with the allowed values.
+
+    Ranges are stated in the text rather than as descriptor ranges, so that every value
+    reaches the node's own validation (one message format, every rejection counted).
+    """
+    text = f'{spec.description}; allowed: {spec.allowed()}'
+    return ParameterDescriptor(description=text, read_only=spec.read_only)
 
 
 def stream_message(t, values):
@@ -84,8 +82,8 @@ class SimNode(Node):
             changes['damping_ratio'] = p['damping_ratio']
         self.sim = RealtimeSimulation(
             cfg, p['initial_speed_rpm'], p['initial_torque_nm'], p['samples_per_mesh'],
-            p['max_speed_rate'], {k: p[k] for k in ('min_speed_rpm', 'max_speed_rpm',
-                                                     'max_torque_nm')})
+            p['max_speed_rate'],
+            {k: p[k] for k in ('min_speed_rpm', 'max_speed_rpm', 'max_torque_nm')})
         for name, value in changes.items():
             self.sim.set_parameter(name, value)
         self.sim.advance(0.0)

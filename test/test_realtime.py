@@ -1,0 +1,85 @@
+"""The ROS-free real-time layer under sim_node: commands, ramps, reversal, parameters."""
+
+import math
+
+import numpy as np
+import pytest
+
+from gear_dyn_ros.config import load_config
+from gear_dyn_ros.params import ConfigError
+from gear_dyn_ros.realtime import RealtimeSimulation
+
+
+@pytest.fixture
+def sim():
+    return RealtimeSimulation(load_config('nasa_12_36'), 1000.0, 537.12, 32, 5000.0)
+
+
+def test_advance_in_pieces_tiles_time_and_keeps_the_joint_state_consistent(sim):
+    times = np.concatenate([sim.advance(d).time for d in (0.013, 0.0021, 0.05, 0.0004)])
+    dt = 60.0 / (12 * 1000.0 * 32)
+    assert np.allclose(np.diff(times), dt, rtol=1e-9)
+    assert times[0] == pytest.approx(dt)
+    out = sim.advance(0.01)
+    assert out.speed[0] == pytest.approx(1000.0 * math.pi / 30)
+    # Gear follows at the ratio 12/36 up to the elastic deflection rate (the mesh
+    # stiffness variation makes it fluctuate by ~1 % here).
+    assert out.speed[1] == pytest.approx(out.speed[0] / 3, rel=2e-2)
+    assert out.angle[0] == pytest.approx(out.speed[0] * out.time[-1])
+    assert out.torque[0] == 537.12
+
+
+def test_speed_is_rate_limited_in_simulated_time(sim):
+    sim.command(2000.0, 537.12)
+    sim.advance(0.1)
+    assert sim.speed == pytest.approx(1500.0)
+    sim.advance(0.1)
+    assert sim.speed == 2000.0
+
+
+def test_reversal_jumps_the_dead_band_and_switches_flank(sim):
+    sim.command(-1000.0, 537.12)
+    lam_before = sim.solver.y[0]
+    sim.advance(0.19)
+    assert sim.speed == pytest.approx(50.0)
+    assert sim.flank_name() == 'forward'
+    sim.advance(0.01)
+    assert sim.speed == -10.0 and sim.flank_name() == 'reverse'
+    # The old drive side is the new backside: lambda bar changed sign at the switch.
+    assert sim.solver.y[0] < -0.5 and lam_before > 1.0
+    out = sim.advance(0.5)
+    assert np.all(np.diff(out.time) > 0)
+    assert out.speed[0] < 0 and out.torque[0] < 0
+
+
+@pytest.mark.parametrize('speed, torque, fragment', [
+    (5.0, 100.0, 'cmd speed: invalid value 5.0 rpm'),
+    (1e7, 100.0, 'cmd speed: invalid value 10000000.0'),
+    (1000.0, -1.0, 'cmd torque: invalid value -1.0'),
+    (float('nan'), 1.0, 'cmd speed: invalid value nan'),
+])
+def test_bad_commands_change_nothing(sim, speed, torque, fragment):
+    with pytest.raises(ConfigError, match=fragment):
+        sim.command(speed, torque)
+    assert sim.target_speed == 1000.0 and sim.torque == 537.12
+
+
+def test_backlash_and_damping_apply_at_the_next_advance(sim):
+    sim.advance(0.01)
+    b0 = sim.scales.half_backlash
+    sim.set_parameter('backlash', 1e-3)
+    assert sim.scales.half_backlash == b0
+    lam_m = sim.solver.y[0] * b0
+    sim.advance(0.0)
+    assert sim.scales.half_backlash == 5e-4
+    # The physical state is continuous: lambda in metres is the same.
+    assert sim.solver.y[0] * 5e-4 == pytest.approx(lam_m)
+    with pytest.raises(ConfigError, match='damping_ratio: invalid value 1.5'):
+        sim.set_parameter('damping_ratio', 1.5)
+    with pytest.raises(ConfigError, match='not a run-time model parameter'):
+        sim.set_parameter('spiral_angle', 30.0)
+
+
+def test_dimensionless_files_are_refused():
+    with pytest.raises(ConfigError, match="needs a 'model: physical' file"):
+        RealtimeSimulation(load_config('literature_example'), 1000.0, 1.0)

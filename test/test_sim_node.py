@@ -1,0 +1,308 @@
+"""sim_node as a real process, talked to by a real rclpy client (localhost-only DDS)."""
+
+import json
+import math
+import signal
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray
+from mcap.reader import make_reader, NonSeekingReader
+from mcap_ros2.decoder import DecoderFactory
+import numpy as np
+import pytest
+from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
+from rclpy.qos import qos_profile_sensor_data
+from rosgraph_msgs.msg import Clock
+from rosutil import spin_until
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, String
+from std_srvs.srv import SetBool, Trigger
+
+from gear_dyn_ros.config import load_config
+from gear_dyn_ros.engine import GearSolver
+from gear_dyn_ros.model import physical_flank
+
+pytestmark = pytest.mark.ros
+NS = '/gear_dyn_sim'
+FAST_RAMP = 'max_speed_rate:=1000000.0'
+
+
+class Streams:
+    """Collects the three sample streams, joint states, clock and diagnostics."""
+
+    def __init__(self, node):
+        self.msgs = {'dte': [], 'contact_state': [], 'mesh_force': []}
+        self.joint, self.clock, self.diag, self.events = [], [], [], []
+        for name, store in self.msgs.items():
+            node.create_subscription(Float64MultiArray, f'{NS}/{name}', store.append,
+                                     qos_profile_sensor_data)
+        node.create_subscription(JointState, f'{NS}/joint_states', self.joint.append,
+                                 qos_profile_sensor_data)
+        node.create_subscription(Clock, '/clock', self.clock.append, 10)
+        node.create_subscription(DiagnosticArray, '/diagnostics', self.diag.append, 10)
+        node.create_subscription(String, f'{NS}/parameter_changes', self.events.append, 10)
+
+    def samples(self, name):
+        data = [np.asarray(m.data).reshape(-1, 2) for m in self.msgs[name]]
+        return np.concatenate(data) if data else np.zeros((0, 2))
+
+    def diag_values(self):
+        return {kv.key: kv.value for kv in self.diag[-1].status[0].values}
+
+    def clock_s(self):
+        c = self.clock[-1].clock
+        return c.sec + c.nanosec * 1e-9
+
+
+def test_streams_tile_time_and_equal_the_offline_engine(start_node, ros_client):
+    node, ex = ros_client
+    streams = Streams(node)
+    start_node('initial_speed_rpm:=3000.0')
+    assert spin_until(ex, lambda: len(streams.msgs['dte']) >= 30, timeout=60)
+    msgs = streams.msgs['dte'][-20:]
+    dims = msgs[0].layout.dim
+    assert [d.label for d in dims] == ['sample', 't_value']
+    assert dims[0].stride == 2 * dims[0].size and dims[1].size == 2 and dims[1].stride == 2
+    cfg = load_config('nasa_12_36')
+    flank = physical_flank(cfg, 'forward')
+    omega = flank.scales.omega_ratio(3000.0)
+    dt = 2 * math.pi / (omega * 32) / flank.scales.omega_n
+    times = np.concatenate([np.asarray(m.data)[0::2] for m in msgs])
+    # Consecutive messages tile time: no gap, no overlap.
+    assert np.allclose(np.diff(times), dt, rtol=1e-6)
+    # Same inputs offline: static equilibrium at t = 0, constant speed and torque.
+    k = np.round(times / dt).astype(int)
+    solver = GearSolver(flank.model, omega, 32)
+    offline = solver.step(n_samples=int(k.max()) + 2000)
+    values = np.concatenate([np.asarray(m.data)[1::2] for m in msgs])
+    b, k0 = flank.scales.half_backlash, flank.scales.k0
+    assert np.allclose(values, offline.dte[k - 1] * b, rtol=1e-9, atol=1e-15)
+    # The three streams carry the same samples: each matches the offline run at its times.
+    for name, expected in (('contact_state', offline.contact.astype(float)),
+                           ('mesh_force', offline.force * k0 * b)):
+        got = streams.samples(name)
+        idx = np.round(got[:, 0] / dt).astype(int)
+        assert np.allclose(got[:, 0], idx * dt, rtol=1e-9)
+        idx, got = idx[idx <= expected.size], got[idx <= expected.size]
+        assert idx.size > 1000
+        assert np.allclose(got[:, 1], expected[idx - 1], rtol=1e-9, atol=1e-9)
+
+
+def wait_diag(ex, streams, predicate, timeout=15):
+    return spin_until(ex, lambda: bool(streams.diag) and predicate(streams.diag_values()),
+                      timeout=timeout)
+
+
+def test_commands_change_speed_and_contact_and_bad_ones_are_counted(start_node, ros_client):
+    node, ex = ros_client
+    streams = Streams(node)
+    proc = start_node('initial_speed_rpm:=1000.0', FAST_RAMP)
+    cmd = node.create_publisher(Float64MultiArray, f'{NS}/cmd', 10)
+    assert spin_until(ex, lambda: cmd.get_subscription_count() > 0 and streams.joint,
+                      timeout=60)
+    assert np.all(streams.samples('contact_state')[:, 1] == 1.0)
+    scales = physical_flank(load_config('nasa_12_36'), 'forward').scales
+    resonant = scales.pinion_rpm(1.0)
+    cmd.publish(Float64MultiArray(data=[resonant, 537.12]))
+    target = resonant * math.pi / 30
+    assert spin_until(ex, lambda: abs(streams.joint[-1].velocity[0] - target) < 1e-6 * target,
+                      timeout=20)
+    for store in streams.msgs.values():
+        store.clear()
+    assert spin_until(ex, lambda: (streams.samples('contact_state')[:, 1] == 0.0).any(),
+                      timeout=30)
+    for bad in ([1.0, 2.0, 3.0], [float('nan'), 10.0], [1e9, 10.0], [2000.0, -5.0],
+                [3.0, 10.0]):
+        cmd.publish(Float64MultiArray(data=bad))
+    assert wait_diag(ex, streams, lambda v: v['rejected_commands'] == '5')
+    assert proc.alive()
+    assert abs(streams.joint[-1].velocity[0] - target) < 1e-6 * target
+    assert 'rejected command' in proc.log()
+
+
+def set_params(node, ex, params):
+    client = AsyncParameterClient(node, 'gear_dyn_sim')
+    assert spin_until(ex, client.services_are_ready, timeout=30)
+    future = client.set_parameters(params)
+    assert spin_until(ex, future.done, timeout=10)
+    return future.result().results
+
+
+def test_parameters_valid_take_effect_invalid_are_rejected_with_reason(
+        start_node, ros_client):
+    node, ex = ros_client
+    streams = Streams(node)
+    start_node()
+    assert spin_until(ex, lambda: streams.msgs['dte'], timeout=60)
+    before = streams.samples('dte')[-1, 1]
+    ok = set_params(node, ex, [Parameter('backlash', value=1.0e-3),
+                               Parameter('damping_ratio', value=0.05)])
+    assert all(r.successful for r in ok)
+    assert spin_until(ex, lambda: len(streams.events) == 2, timeout=10)
+    event = json.loads(streams.events[0].data)
+    assert event['name'] == 'backlash' and event['value'] == 1.0e-3 and event['time'] > 0
+    for store in streams.msgs.values():
+        store.clear()
+    assert spin_until(ex, lambda: len(streams.msgs['dte']) > 5, timeout=10)
+    # Larger backlash: the static deflection is the same in metres, so lambda = b + delta
+    # grows with b.
+    assert streams.samples('dte')[-1, 1] > before + 1e-4
+    bad = [('backlash', -1e-4, 'backlash: invalid value'),
+           ('damping_ratio', 1.0, 'damping_ratio: invalid value 1.0'),
+           ('damping_ratio', float('nan'), 'damping_ratio: invalid value nan'),
+           ('samples_per_mesh', 64, 'read-only')]
+    for name, value, reason in bad:
+        result = set_params(node, ex, [Parameter(name, value=value)])[0]
+        assert not result.successful
+        assert reason in result.reason, result.reason
+    assert wait_diag(ex, streams, lambda v: v['rejected_parameters'] == '3')
+
+
+def test_clock_follows_the_real_time_factor_and_pause_reset_work(start_node, ros_client):
+    node, ex = ros_client
+    streams = Streams(node)
+    start_node('real_time_factor:=2.0')
+    assert spin_until(ex, lambda: len(streams.clock) > 5, timeout=60)
+    wall0, sim0 = time.monotonic(), streams.clock_s()
+    spin_until(ex, lambda: time.monotonic() - wall0 > 2.0, timeout=5)
+    rate = (streams.clock_s() - sim0) / (time.monotonic() - wall0)
+    assert 1.7 < rate < 2.3
+    pause = node.create_client(SetBool, f'{NS}/pause')
+    reset = node.create_client(Trigger, f'{NS}/reset')
+    assert pause.wait_for_service(timeout_sec=10) and reset.wait_for_service(timeout_sec=10)
+    fut = pause.call_async(SetBool.Request(data=True))
+    assert spin_until(ex, fut.done) and fut.result().success
+    spin_until(ex, lambda: False, timeout=0.3)
+    frozen = streams.clock_s()
+    spin_until(ex, lambda: False, timeout=1.0)
+    assert streams.clock_s() == frozen
+    fut = pause.call_async(SetBool.Request(data=False))
+    assert spin_until(ex, fut.done) and fut.result().success
+    assert spin_until(ex, lambda: streams.clock_s() > frozen + 0.2, timeout=5)
+    fut = reset.call_async(Trigger.Request())
+    assert spin_until(ex, fut.done) and fut.result().success
+    assert 'static equilibrium' in fut.result().message
+    assert streams.clock_s() > frozen
+
+
+def read_bag(path, reader_cls=None):
+    with open(path, 'rb') as fh:
+        if reader_cls is None:
+            reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+        else:
+            reader = reader_cls(fh, decoder_factories=[DecoderFactory()])
+        out = {}
+        try:
+            for _, channel, message, decoded in reader.iter_decoded_messages(
+                    log_time_order=False):
+                out.setdefault(channel.topic, []).append((message.log_time, decoded))
+        except Exception as exc:  # noqa: B902 - a killed writer leaves a torn record
+            out['__error__'] = exc
+        return out
+
+
+def test_sigint_closes_a_complete_bag_readable_by_mcap_and_rosbags(start_node, ros_client,
+                                                                   tmp_path):
+    from pathlib import Path
+
+    from rosbags.highlevel import AnyReader
+    node, ex = ros_client
+    streams = Streams(node)
+    bag = tmp_path / 'run.mcap'
+    proc = start_node(f'record.path:={bag}', FAST_RAMP)
+    cmd = node.create_publisher(Float64MultiArray, f'{NS}/cmd', 10)
+    assert spin_until(ex, lambda: cmd.get_subscription_count() > 0 and streams.joint,
+                      timeout=60)
+    cmd.publish(Float64MultiArray(data=[2000.0, 400.0]))
+    assert spin_until(ex, lambda: abs(streams.joint[-1].velocity[0] - 2000 * math.pi / 30)
+                      < 1e-6, timeout=20)
+    set_params(node, ex, [Parameter('damping_ratio', value=0.03)])
+    spin_until(ex, lambda: False, timeout=1.0)
+    assert proc.stop(signal.SIGINT) == 0
+    topics = read_bag(bag)
+    assert '__error__' not in topics
+    dte = topics[f'{NS}/dte']
+    times = np.concatenate([np.asarray(m.data)[0::2] for _, m in dte])
+    gaps = np.diff(times)
+    # Tiling: every gap is the sample interval at 1000 rpm or, after the command, 2000 rpm.
+    intervals = [60.0 / (12 * rpm * 32) for rpm in (1000.0, 2000.0)]
+    nearest = np.min([np.abs(gaps / i - 1) for i in intervals], axis=0)
+    assert np.all(nearest < 1e-6)
+    assert np.all(np.asarray([t for t, _ in dte]) == np.round(
+        np.asarray([m.data[0] for _, m in dte]) * 1e9))
+    commands = topics[f'{NS}/cmd']
+    assert [list(m.data) for _, m in commands] == [[2000.0, 400.0]]
+    changes = [json.loads(m.data) for _, m in topics[f'{NS}/parameter_changes']]
+    assert changes[0]['name'] == 'damping_ratio' and changes[0]['value'] == 0.03
+    config = json.loads(topics[f'{NS}/model_config'][0][1].data)
+    assert config['config']['name'].startswith('NASA 12/36')
+    with open(bag, 'rb') as fh:
+        meta = {m.name: m.metadata for m in make_reader(fh).iter_metadata()}
+    assert 'serialized_metadata' in meta['rosbag2']
+    assert json.loads(meta['gear_dyn_ros']['model'])['scales']['k0'] == 4.318e8
+    with AnyReader([Path(bag)]) as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+        assert counts[f'{NS}/dte'] == len(dte)
+        conn = [c for c in reader.connections if c.topic == f'{NS}/mesh_force']
+        n = sum(len(reader.deserialize(raw, c.msgtype).data) // 2
+                for c, _, raw in reader.messages(connections=conn))
+        assert n == times.size
+
+
+def test_sigkill_leaves_a_bag_readable_up_to_the_last_flush(start_node, ros_client, tmp_path):
+    node, ex = ros_client
+    streams = Streams(node)
+    bag = tmp_path / 'killed.mcap'
+    proc = start_node(f'record.path:={bag}')
+    assert spin_until(ex, lambda: len(streams.clock) > 5, timeout=60)
+    spin_until(ex, lambda: False, timeout=3.0)
+    sim_at_kill = streams.clock_s()
+    assert proc.stop(signal.SIGKILL) == -signal.SIGKILL
+    topics = read_bag(bag, NonSeekingReader)
+    dte = topics[f'{NS}/dte']
+    last = np.asarray(dte[-1][1].data)[-2]
+    # At most about one second (the flush period, real time factor 1) is lost.
+    assert sim_at_kill - last < 1.6
+    times = np.concatenate([np.asarray(m.data)[0::2] for _, m in dte])
+    assert np.allclose(np.diff(times), times[1] - times[0], rtol=1e-6)
+
+
+def test_ros2_run_lookup_finds_exactly_one_sim_node(ros_prefix):
+    from rosutil import ros2_run_resolve
+    exe = ros2_run_resolve('gear_dyn_ros', 'sim_node', str(ros_prefix))
+    assert exe.parent == ros_prefix / 'lib' / 'gear_dyn_ros'
+    share = ros_prefix / 'share' / 'gear_dyn_ros'
+    assert (share / 'config' / 'sim_node.yaml').is_file()
+    assert (share / 'config' / 'nasa_12_36.yaml').is_file()
+    with pytest.raises(LookupError, match='0 executables'):
+        ros2_run_resolve('gear_dyn_ros', 'no_such_node', str(ros_prefix))
+
+
+def test_installed_launch_file_compiles_and_starts_sim_node(ros_prefix):
+    import ast
+    src = (ros_prefix / 'share' / 'gear_dyn_ros' / 'launch' / 'sim.launch.py').read_text()
+    tree = ast.parse(src)
+    compile(tree, 'sim.launch.py', 'exec')
+    assert 'generate_launch_description' in [f.name for f in tree.body
+                                             if isinstance(f, ast.FunctionDef)]
+    assert "executable='sim_node'" in src and "'sim_node.yaml'" in src
+
+
+def test_unknown_gear_pair_exits_2_with_the_reason(start_node):
+    proc = start_node('gear_pair:=no_such_pair')
+    assert proc.proc.wait(60) == 2
+    assert "gear_pair: 'no_such_pair' is neither a file nor a preset name" in proc.log()
+
+
+def test_negative_speed_runs_the_reverse_flank(start_node, ros_client):
+    node, ex = ros_client
+    streams = Streams(node)
+    start_node('initial_speed_rpm:=1500.0', FAST_RAMP)
+    cmd = node.create_publisher(Float64MultiArray, f'{NS}/cmd', 10)
+    assert spin_until(ex, lambda: cmd.get_subscription_count() > 0 and streams.joint,
+                      timeout=60)
+    cmd.publish(Float64MultiArray(data=[-1500.0, 537.12]))
+    assert spin_until(ex, lambda: streams.joint[-1].velocity[0] < -150.0, timeout=20)
+    assert wait_diag(ex, streams, lambda v: v['flank'] == 'reverse')
+    assert streams.joint[-1].effort[0] == -537.12
