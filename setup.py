@@ -23,11 +23,11 @@ setup(
     maintainer_email='maintainers@gear-dyn-ros.invalid',
     description='Nonlinear dynamics of a spiral bevel gear pair with backlash, for ROS 2',
     license='Apache-2.0',
-    tests_require=['pytest'],
     entry_points={
         'console_scripts': [
             'gear-dyn = gear_dyn_ros.cli:entry',
             'sim_node = gear_dyn_ros.ros.sim_node:main',
+            'ramp_demo = gear_dyn_ros.ros.ramp_demo:main',
         ],
     },
 )
