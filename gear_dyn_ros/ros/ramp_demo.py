@@ -95,7 +95,8 @@ def main(argv=None):
         print(f'sim_node exited with {status}; log: {log}', file=sys.stderr)
         return 1
     s = summarize(args.bag)
-    print(f"bag: {args.bag.resolve()} ({args.bag.stat().st_size / 1e6:.1f} MB, "
+    size_mb = args.bag.stat().st_size / 1e6
+    print(f'bag: {args.bag.resolve()} ({size_mb:.1f} MB, '
           f"{sum(s['messages'].values())} messages, {s['samples']} samples, "
           f"{s['simulated_s']:.2f} s simulated)")
     print(f"contact: drive {s['frac_drive']:.1%}, separation {s['frac_separation']:.1%}, "
