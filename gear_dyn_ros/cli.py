@@ -70,6 +70,9 @@ def _add_model_options(p):
     p.add_argument('--steps-per-natural-period', type=_positive_int(
         'steps_per_natural_period'), default=512, help='RK4 steps per natural period '
         '(default 512)')
+    p.add_argument('--solver', action='append', default=[], metavar='KEY=VALUE',
+                   help='any other solver setting (period_max, period_tol, rtol, atol, '
+                        'min_steps_per_mesh, poincare_phase)')
 
 
 def build_parser():
@@ -117,8 +120,15 @@ def _settings(args):
     if not 1 <= args.samples_per_mesh <= 4096:
         raise ConfigError(f'--samples-per-mesh: invalid value {args.samples_per_mesh!r}; '
                           'allowed: an integer in [1, 4096]')
-    return {'method': args.method, 'transient': args.transient, 'record': args.record,
-            'steps_per_natural_period': args.steps_per_natural_period}
+    settings = {'method': args.method, 'transient': args.transient, 'record': args.record,
+                'steps_per_natural_period': args.steps_per_natural_period}
+    for item in args.solver:
+        key, value = parse_override(item)
+        if key not in SOLVER or key in settings:
+            raise ConfigError(f'--solver {key}: unknown or set by its own option; allowed: '
+                              + ', '.join(k for k in SOLVER if k not in settings))
+        settings[key] = SOLVER[key].validate(value)
+    return settings
 
 
 def _metadata(cfg, model, scales, settings, args, extra=None):
@@ -210,7 +220,9 @@ def cmd_simulate(args):
     cfg, model, scales = _model(args)
     settings = _settings(args)
     solver = GearSolver(model, args.omega, args.samples_per_mesh, args.method,
-                        steps_per_natural_period=args.steps_per_natural_period)
+                        **{k: v for k, v in settings.items()
+                           if k not in ('method', 'transient', 'record', 'period_max',
+                                        'period_tol')})
     solver.skip(args.transient)
     poincare, stats, samples = solver.record(args.record, samples=True)
     freq, order, amp = amplitude_spectrum(samples.tau, samples.dte, args.omega)
@@ -233,7 +245,8 @@ def cmd_simulate(args):
         for row in zip(freq, order, amp):
             w.writerow([repr(float(v)) for v in row])
     from .analysis.poincare import response_period
-    period = response_period(poincare)
+    period = response_period(poincare, settings.get('period_max', 32),
+                             settings.get('period_tol', 1e-6))
     summary = {'omega': args.omega, 'period': period, **vars(stats)}
     meta = _metadata(cfg, model, scales, settings, args, {'summary': summary})
     with open(args.out / 'simulation.json', 'w') as fh:

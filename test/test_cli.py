@@ -64,6 +64,10 @@ def test_simulate_writes_the_four_plots_and_csv(run_cli, tmp_path, literature_ya
     (['simulate', 'nasa_12_36', '--out', '{tmp}', '--omega', '-1'], 'omega: invalid value'),
     (['plot', '{tmp}'], 'cannot read result metadata'),
     (['sweep', 'nasa_12_36', '--out', '{tmp}', '--set', 'nokey'], "'nokey' is not KEY=VALUE"),
+    (['sweep', 'nasa_12_36', '--out', '{tmp}', '--solver', 'period_max=0'],
+     'period_max: invalid value 0'),
+    (['sweep', 'nasa_12_36', '--out', '{tmp}', '--solver', 'warp=9'],
+     '--solver warp: unknown'),
 ])
 def test_bad_input_exits_2_with_one_line_and_no_traceback(run_cli, tmp_path, args, fragment):
     r = run_cli(*[a.replace('{tmp}', str(tmp_path / 'o')) for a in args])

@@ -61,7 +61,9 @@ def omega_grid(start, stop, step):
     n = int(np.floor((stop - start) / step + 1e-9)) + 1
     if n > 1_000_000:
         raise ConfigError(f'--omega: {n} frequencies; allowed: at most 1000000')
-    return start + step * np.arange(n)
+    # Rounded to 12 significant digits so that 0.2 + 38 * 0.01 prints as 0.58.
+    grid = start + step * np.arange(n)
+    return np.array([float(f'{w:.12g}') for w in grid])
 
 
 def solver_options(settings):

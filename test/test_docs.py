@@ -1,0 +1,24 @@
+"""The README's parameter tables are generated from the one spec table; keep them in sync."""
+
+from pathlib import Path
+import re
+
+from gear_dyn_ros.params import markdown_table, NODE, PHYSICAL
+
+README = Path(__file__).resolve().parents[1] / 'README.md'
+
+
+def test_readme_parameter_tables_match_the_spec_table():
+    text = README.read_text()
+    for marker, table in (('sim_node', NODE), ('physical', PHYSICAL)):
+        m = re.search(rf'<!-- params:{marker} -->\n(.*?)\n<!-- end -->', text, re.S)
+        assert m, marker
+        assert m.group(1) == markdown_table(table), (
+            f'README table {marker} is stale; regenerate with python -m gear_dyn_ros.params')
+
+
+def test_readme_starts_with_exactly_the_two_commands():
+    lines = README.read_text().splitlines()
+    block = lines[lines.index('```bash') + 1:lines.index('```')]
+    assert [line.split('#')[0].strip() for line in block] == ['scripts/run.sh main',
+                                                              'scripts/run.sh test']
