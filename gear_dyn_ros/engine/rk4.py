@@ -6,56 +6,21 @@ RK4 step of fixed size from a fixed mesh phase is an affine map ``y -> A y + c``
 :func:`build_step_maps` tabulates these maps for every step of a mesh period and every
 branch; :func:`run_steps` applies them (six flops a step) and, for a step whose end lies in
 another branch, falls back to genuine RK4 sub-steps split at the crossing instants, located
-to round-off by Illinois iteration on the sub-step length (:func:`_locate`).  Each sub-step
+to round-off by :func:`gear_dyn_ros.engine.events.locate`.  Each sub-step
 integrates one smooth branch, which keeps the method fourth order through impacts.
 """
 
 from numba import njit
 import numpy as np
 
-from .law import (_boundary_between, _branch_across, _branch_coeffs, acceleration,
-                  branch_of, fold_sample, fourier, illinois_point, illinois_start,
-                  illinois_update, mesh_state, O_BRANCH, O_FORCE, O_LAM, O_RATE, O_TAU,
-                  P_LOAD, P_W, S_MAX, S_MIN, S_SWITCHES, S_T_DRIVE, X_BRANCH, X_INDEX,
-                  X_LAM, X_RATE, X_TAU)
+from .events import locate, RK4
+from .law import (_boundary_between, _branch_across, _branch_coeffs, branch_of, fold_sample,
+                  fourier, mesh_state, O_BRANCH, O_FORCE, O_LAM, O_RATE, O_TAU, P_LOAD, P_W,
+                  S_MAX, S_MIN, S_SWITCHES, S_T_DRIVE, X_BRANCH, X_INDEX, X_LAM, X_RATE,
+                  X_TAU)
+from .steps import rk4_core, rk4_free
 
 MAX_SWITCHES_PER_STEP = 8
-
-
-@njit(cache=True)
-def rk4_core(lam, rate, dt, s, load, damping, k0, e0, de0, k1, e1, de1, k2, e2, de2):
-    """
-    Take one classical RK4 step in branch ``s``.
-
-    The coefficients are given at the start (0), midpoint (1) and end (2) of the step.
-    """
-    a1 = acceleration(lam, rate, s, k0, e0, de0, load, damping)
-    l2 = lam + 0.5 * dt * rate
-    r2 = rate + 0.5 * dt * a1
-    a2 = acceleration(l2, r2, s, k1, e1, de1, load, damping)
-    l3 = lam + 0.5 * dt * r2
-    r3 = rate + 0.5 * dt * a2
-    a3 = acceleration(l3, r3, s, k1, e1, de1, load, damping)
-    l4 = lam + dt * r3
-    r4 = rate + dt * a3
-    a4 = acceleration(l4, r4, s, k2, e2, de2, load, damping)
-    new_lam = lam + dt / 6.0 * (rate + 2.0 * r2 + 2.0 * r3 + r4)
-    new_rate = rate + dt / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
-    return new_lam, new_rate
-
-
-@njit(cache=True)
-def rk4_free(lam, rate, phase, dt, s, p, harm):
-    """RK4 step of size ``dt`` from mesh phase ``phase``, coefficients evaluated exactly."""
-    w = p[P_W]
-    kd0, kb0, e0, de0 = mesh_state(phase, p, harm)
-    kd1, kb1, e1, de1 = mesh_state(phase + 0.5 * w * dt, p, harm)
-    kd2, kb2, e2, de2 = mesh_state(phase + w * dt, p, harm)
-    k0, damping = _branch_coeffs(s, kd0, kb0, p)
-    k1, _ = _branch_coeffs(s, kd1, kb1, p)
-    k2, _ = _branch_coeffs(s, kd2, kb2, p)
-    return rk4_core(lam, rate, dt, s, p[P_LOAD], damping,
-                    k0, e0, de0, k1, e1, de1, k2, e2, de2)
 
 
 @njit(cache=True)
@@ -113,14 +78,6 @@ def build_step_maps(n_steps, substeps, phase0, p, harm):
 
 
 @njit(cache=True)
-def _gap(lam, rate, phase, theta, s, boundary, p, harm):
-    """Return u - boundary after an RK4 step theta in branch s, and the state there."""
-    nl, nr = rk4_free(lam, rate, phase, theta, s, p, harm)
-    te, _ = fourier(phase + p[P_W] * theta, harm[4], harm[5])
-    return nl - te - boundary, nl, nr
-
-
-@njit(cache=True)
 def hermite_root(u0, m0, u1, m1, level):
     """
     Root x in [0, 1] where a cubic Hermite interpolant crosses ``level``.
@@ -146,41 +103,6 @@ def hermite_root(u0, m0, u1, m1, level):
 
 
 @njit(cache=True)
-def _locate(lam, rate, phase, width, s, boundary, g_end, guess, p, harm):
-    """
-    Instant theta in [0, width] where the RK4 solution of branch s reaches ``boundary``.
-
-    Illinois iteration on g(theta) = u(theta) - boundary, u(theta) being one RK4 step of
-    size theta, started from ``guess`` (a Hermite estimate; < 0 for none); g(0) lies on
-    the side of branch s, g(width) = g_end on the other.  Returns theta and the state
-    there, on the side of branch s.
-    """
-    a = 0.0
-    fa = illinois_start(lam - fourier(phase, harm[4], harm[5])[0], boundary, g_end)
-    b = width
-    fb = g_end
-    side = 0
-    best_l = lam
-    best_r = rate
-    for _ in range(100):
-        if guess > 0.0:
-            c = guess
-            guess = -1.0
-        else:
-            c = illinois_point(a, fa, b, fb)
-        fc, cl, cr = _gap(lam, rate, phase, c, s, boundary, p, harm)
-        if fc == 0.0:
-            return c, cl, cr
-        a, fa, b, fb, side, left = illinois_update(a, fa, b, fb, side, c, fc)
-        if left:
-            best_l = cl
-            best_r = cr
-        if b - a <= 4e-16 * width:
-            break
-    return a, best_l, best_r
-
-
-@njit(cache=True)
 def _crossing_step(lam, rate, end_lam, end_rate, phase, dt, s, s_end, e0, de0, e1, de1, p,
                    harm, acc, record):
     """
@@ -198,8 +120,8 @@ def _crossing_step(lam, rate, end_lam, end_rate, phase, dt, s, s_end, e0, de0, e
                               boundary)
     for _ in range(MAX_SWITCHES_PER_STEP):
         here = phase + w * elapsed
-        theta, lam, rate = _locate(lam, rate, here, dt - elapsed, s, boundary, g_end, guess,
-                                   p, harm)
+        theta, lam, rate = locate(RK4, lam, rate, here, dt - elapsed, s, boundary, g_end,
+                                  guess, p, harm)
         if record:
             acc[S_T_DRIVE + 1 - s] += theta
             acc[S_SWITCHES] += 1.0
