@@ -250,6 +250,19 @@ def test_sigint_closes_a_complete_bag_readable_by_mcap_and_rosbags(start_node, r
         assert n == times.size
 
 
+def test_sigterm_also_closes_the_bag(start_node, ros_client, tmp_path):
+    node, ex = ros_client
+    streams = Streams(node)
+    bag = tmp_path / 'term.mcap'
+    proc = start_node(f'record.path:={bag}')
+    assert spin_until(ex, lambda: len(streams.clock) > 20, timeout=60)
+    assert proc.stop(signal.SIGTERM) == 0
+    with open(bag, 'rb') as fh:
+        summary = make_reader(fh).get_summary()
+    assert summary.statistics.message_count > 20
+    assert 'bag closed' in proc.log()
+
+
 def test_sigkill_leaves_a_bag_readable_up_to_the_last_flush(start_node, ros_client, tmp_path):
     node, ex = ros_client
     streams = Streams(node)

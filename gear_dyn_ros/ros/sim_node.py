@@ -315,8 +315,11 @@ class SimNode(Node):
     def close(self):
         if self.recorder is not None:
             self.recorder.close()
-            self.get_logger().info(f'bag closed: {self.recorder.path} '
-                                   f'({self.recorder.messages} messages)')
+            text = f'bag closed: {self.recorder.path} ({self.recorder.messages} messages)'
+            if self.context.ok():
+                self.get_logger().info(text)
+            else:
+                print(f'[gear_dyn_sim] {text}', flush=True)
 
 
 def main(args=None):
