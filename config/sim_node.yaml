@@ -13,7 +13,7 @@
     max_speed_rpm: 60000.0
     max_torque_nm: 5000.0
     timer_period: 0.01             # s of wall time
-    fast_chunk: 0.05               # s simulated per tick at real_time_factor 0.0
+    fast_chunk: 0.2                # s simulated per tick at real_time_factor 0.0
     publish_clock: true
     record:
       path: ''                     # MCAP bag to write; empty: no recording

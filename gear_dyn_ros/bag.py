@@ -15,11 +15,13 @@ import json
 import os
 from pathlib import Path
 import re
+import struct
 import sys
 import time
 
 from mcap.writer import CompressionType, Writer
 from mcap_ros2._dynamic import serialize_dynamic
+import numpy as np
 
 SEPARATOR = '=' * 80
 QOS = {
@@ -107,6 +109,34 @@ def type_hash(msg_type):
         if entry.get('type_name') == msg_type:
             return entry.get('hash_string', '')
     return ''
+
+
+def _cdr_string(text):
+    raw = text.encode() + b'\x00'
+    out = struct.pack('<I', len(raw)) + raw
+    return out + b'\x00' * (-len(out) % 4)
+
+
+_T_VALUE = _cdr_string('t_value') + struct.pack('<II', 2, 2)
+_SAMPLE = _cdr_string('sample')
+
+
+def sample_stream_cdr(times, values):
+    """
+    Exact CDR bytes of the std_msgs/Float64MultiArray of a sample stream.
+
+    ``data = [t0, v0, t1, v1, ...]`` with layout dims ``[{sample, n, 2n}, {t_value, 2, 2}]``
+    and data_offset 0, little endian, zero padding (what ``serialize_message`` gives but
+    for the padding bytes, which it leaves uninitialized).
+    """
+    n = len(times)
+    body = (struct.pack('<I', 2) + _SAMPLE + struct.pack('<II', n, 2 * n) + _T_VALUE
+            + struct.pack('<II', 0, 2 * n))
+    body += b'\x00' * (-len(body) % 8)
+    inter = np.empty(2 * n)
+    inter[0::2] = times
+    inter[1::2] = values
+    return b'\x00\x01\x00\x00' + body + inter.astype('<f8').tobytes()
 
 
 class BagWriter:

@@ -193,7 +193,7 @@ NODE = _table(
     ParamSpec('timer_period', 'float', 's', 'Wall period of the simulation timer',
               default=0.01, low=0.0005, high=1.0, read_only=True),
     ParamSpec('fast_chunk', 'float', 's', 'Simulated time per tick when real_time_factor '
-              'is 0.0', default=0.05, low=1e-4, high=10.0),
+              'is 0.0', default=0.2, low=1e-4, high=10.0),
     ParamSpec('publish_clock', 'bool', '', 'Publish /clock (simulated time, ~100 Hz)',
               default=True, read_only=True),
     ParamSpec('record.path', 'str', '', 'MCAP bag to write; empty: no recording',

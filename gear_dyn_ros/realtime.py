@@ -28,13 +28,15 @@ class Output:
     """
     One advance in SI units.
 
-    ``time`` (s, simulated) of every sample, ``dte`` lambda (m), ``contact`` (+1, 0, -1),
+    ``time`` (s, simulated) of every sample, ``dte`` lambda (m), ``dte_rate`` its rate
+    (m/s), ``contact`` (+1, 0, -1),
     ``force`` F_n (N); joint state at the last sample: pinion and gear angle (rad), speed
     (rad/s), torque (N m).
     """
 
     time: np.ndarray
     dte: np.ndarray
+    dte_rate: np.ndarray
     contact: np.ndarray
     force: np.ndarray
     angle: tuple
@@ -71,7 +73,9 @@ class RealtimeSimulation:
         self.target_speed = self.speed
         self.torque = float(torque_nm)
         self.time = 0.0
+        self.clock = 0.0
         self.pinion_angle = 0.0
+        self.scheduled = []
         self._build(reset=True)
 
     # -- inputs -------------------------------------------------------------------------
@@ -120,7 +124,6 @@ class RealtimeSimulation:
         else:
             old = self.scales
             lam, rate = self.solver.y
-            credit = self.solver.credit / old.omega_n
             if flank.name != self.flank.name:
                 lam, rate = -lam, -rate
             lam *= old.half_backlash / flank.scales.half_backlash
@@ -131,7 +134,6 @@ class RealtimeSimulation:
             self.solver.set_model(flank.model)
             self.solver.set_omega(omega)
             self.solver.reset(lam, rate, tau=tau, phase_index=index)
-            self.solver.credit = credit * flank.scales.omega_n
         self.flank = flank
         self.scales = flank.scales
         self._pending = False
@@ -141,10 +143,15 @@ class RealtimeSimulation:
         GearSolver(self.flank.model, self.solver.omega, self.samples_per_mesh).step(n_mesh=2)
 
     def reset(self):
-        """Back to static equilibrium at the current speed and torque (time goes on)."""
-        tau = self.solver.t
+        """
+        Go back to static equilibrium at mesh phase 0 (the Poincare phase).
+
+        Speed and torque stay; scheduled commands are dropped; time goes on.  Returns the
+        simulated time of the reset (the state's time, the last sample's).
+        """
         self._build(reset=True)
-        self.solver.reset(self.flank.model.static_dte(), 0.0, tau=tau)
+        self.scheduled = []
+        return self.time
 
     def _ramp(self, duration):
         """Move the speed towards the target at max_speed_rate; True if it changed."""
@@ -165,11 +172,55 @@ class RealtimeSimulation:
         return True
 
     # -- stepping -----------------------------------------------------------------------
+    def schedule(self, items):
+        """
+        Queue exact speed/torque changes: ``items`` is a list of (t_apply, rpm, torque).
+
+        Each applies at the first mesh-period boundary (the Poincare phase) at or after
+        t_apply - half a mesh period, as a jump (no rate limit), so a stepped sweep changes
+        W exactly between whole mesh periods.  Everything is checked before anything is
+        queued; times must not decrease.
+        """
+        last = self.scheduled[-1][0] if self.scheduled else -math.inf
+        for t_apply, rpm, torque in items:
+            if not (math.isfinite(t_apply) and t_apply >= last):
+                raise ConfigError(f'cmd time: invalid value {t_apply!r}; allowed: finite, not '
+                                  'decreasing')
+            self.check_command(rpm, torque)
+            last = t_apply
+        self.scheduled.extend((float(t), float(r), float(q)) for t, r, q in items)
+
+    def _apply(self, rpm, torque):
+        """Jump to a scheduled speed and torque (flank switch rules as for a reversal)."""
+        self.speed = self.target_speed = rpm
+        self.torque = torque
+        self._build()
+
+    def sample_interval(self):
+        """Return the simulated seconds between two samples at the current speed."""
+        return self.solver.sample_interval / self.scales.omega_n
+
+    def _step(self, n):
+        """Integrate n samples at the current W; returns their SI arrays and times."""
+        sc = self.scales
+        tau0 = self.solver.t
+        samples = self.solver.step(n_samples=n)
+        t = self.time + (samples.tau - tau0) / sc.omega_n
+        omega_p = self.speed * math.pi / 30.0
+        if n:
+            self.pinion_angle += omega_p * (t[-1] - self.time)
+            self.time = float(t[-1])
+        b = sc.half_backlash
+        return (t, samples.dte * b, samples.dte_rate * b * sc.omega_n, samples.contact,
+                samples.force * sc.k0 * b)
+
     def advance(self, duration):
         """
-        Advance by ``duration`` simulated seconds; returns the samples that fall in it.
+        Advance the clock by ``duration`` simulated seconds; returns the samples in it.
 
-        Speed ramps, torque and parameter changes take effect at the start of the call.
+        Speed ramps, torque and parameter changes take effect at the start of the call,
+        scheduled commands at their mesh-period boundary.  Samples up to the clock are
+        returned; the clock runs ahead of the last sample by less than one interval.
         """
         flank_before = self.flank_name()
         changed = self._ramp(duration)
@@ -177,40 +228,47 @@ class RealtimeSimulation:
             self._build()
         elif changed:
             self.solver.set_omega(self.scales.omega_ratio(self.speed))
-        sc = self.scales
-        tau0 = self.solver.t
-        samples = self.solver.advance(duration * sc.omega_n)
-        t = self.time + (samples.tau - tau0) / sc.omega_n
-        omega_p = self.speed * math.pi / 30.0
-        if len(samples):
-            self.pinion_angle += omega_p * (t[-1] - self.time)
-            self.time = float(t[-1])
-        return self._output(t, samples, omega_p)
+        self.clock = max(self.clock, self.time) + duration
+        parts = []
+        while True:
+            dt = self.sample_interval()
+            if self.scheduled:
+                t_apply, rpm, torque = self.scheduled[0]
+                spm = self.samples_per_mesh
+                n = (spm - self.solver.phase_index) % spm
+                period = spm * dt
+                if self.time + n * dt < t_apply - 0.5 * period:
+                    n += spm * math.ceil((t_apply - 0.5 * period - self.time - n * dt) / period)
+                if self.time + n * dt <= self.clock + 1e-9 * dt:
+                    parts.append(self._step(n))
+                    self.scheduled.pop(0)
+                    self._apply(rpm, torque)
+                    continue
+            n = max(0, int(math.floor((self.clock - self.time) / dt + 1e-9)))
+            parts.append(self._step(n))
+            break
+        return self._output(parts)
 
-    def _output(self, t, samples, omega_p):
+    def _output(self, parts):
+        t, dte, rate, contact, force = (np.concatenate(c) for c in zip(*parts))
         sc = self.scales
         b = sc.half_backlash
         sign = -1.0 if self.speed < 0 else 1.0
         model = self.flank.model
-        if len(samples):
-            lam, rate = samples.dte[-1], samples.dte_rate[-1]
-            phase = self.solver.phase
-        else:
-            lam, rate = self.solver.y
-            phase = self.solver.phase
+        lam, lam_rate = self.solver.y
+        phase = self.solver.phase
         te = float(model.transmission_error(phase))
         dphase = 1e-6
         te_rate = float(model.transmission_error(phase + dphase) - te) / dphase * (
             self.solver.omega)
+        omega_p = self.speed * math.pi / 30.0
         rel = sign * (lam - te) * b / sc.a
-        rel_rate = sign * (rate - te_rate) * b * sc.omega_n / sc.a
+        rel_rate = sign * (lam_rate - te_rate) * b * sc.omega_n / sc.a
         gear_angle = (sc.pitch_p * self.pinion_angle - rel) / sc.pitch_g
         gear_speed = (sc.pitch_p * omega_p - rel_rate) / sc.pitch_g
-        force = samples.force * sc.k0 * b
-        mesh_torque = -sign * sc.r_g * (force[-1] if len(force) else 0.0)
-        return Output(t, samples.dte * b, samples.contact, force,
-                      (self.pinion_angle, gear_angle), (omega_p, gear_speed),
-                      (sign * self.torque, mesh_torque))
+        mesh_torque = -sign * sc.r_g * (force[-1] if force.size else 0.0)
+        return Output(t, dte, rate, contact, force, (self.pinion_angle, gear_angle),
+                      (omega_p, gear_speed), (sign * self.torque, mesh_torque))
 
     def omega_ratio(self):
         """Return the current frequency ratio W."""

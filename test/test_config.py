@@ -103,3 +103,18 @@ def test_every_physical_spec_has_a_unit_or_is_dimensionless():
     for spec in PHYSICAL.values():
         assert spec.description
         assert spec.allowed()
+
+
+def test_sample_stream_cdr_decodes_like_the_ros_message():
+    import numpy as np
+    from rclpy.serialization import deserialize_message
+    from std_msgs.msg import Float64MultiArray
+
+    from gear_dyn_ros.bag import sample_stream_cdr
+    for n in (1, 2, 7, 1000):
+        t, v = np.arange(n) * 0.25, np.linspace(-1, 1, n)
+        msg = deserialize_message(sample_stream_cdr(t, v), Float64MultiArray)
+        assert [(d.label, d.size, d.stride) for d in msg.layout.dim] == [
+            ('sample', n, 2 * n), ('t_value', 2, 2)]
+        data = np.asarray(msg.data)
+        assert np.array_equal(data[0::2], t) and np.array_equal(data[1::2], v)

@@ -22,3 +22,21 @@ def test_readme_starts_with_exactly_the_two_commands():
     block = lines[lines.index('```bash') + 1:lines.index('```')]
     assert [line.split('#')[0].strip() for line in block] == ['scripts/run.sh main',
                                                               'scripts/run.sh test']
+
+
+def test_sim_node_yaml_holds_every_parameter_at_its_default_with_float_points():
+    import yaml
+    path = README.parent / 'config' / 'sim_node.yaml'
+    params = yaml.safe_load(path.read_text())['/**']['ros__parameters']
+    flat = {}
+    for key, value in params.items():
+        if isinstance(value, dict):
+            flat.update({f'{key}.{k}': v for k, v in value.items()})
+        else:
+            flat[key] = value
+    assert set(flat) == set(NODE)
+    for key, value in flat.items():
+        spec = NODE[key]
+        assert spec.validate(value) == spec.default, key
+        if spec.kind == 'float':
+            assert isinstance(value, float), f'{key}: write floats with a decimal point'

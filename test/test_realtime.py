@@ -83,3 +83,39 @@ def test_backlash_and_damping_apply_at_the_next_advance(sim):
 def test_dimensionless_files_are_refused():
     with pytest.raises(ConfigError, match="needs a 'model: physical' file"):
         RealtimeSimulation(load_config('literature_example'), 1000.0, 1.0)
+
+
+def test_scheduled_commands_switch_exactly_at_mesh_period_boundaries(sim):
+    from gear_dyn_ros.engine import GearSolver
+    sim.reset()
+    t0 = sim.time
+    f1, f2 = 12 * 1000.0 / 60, 12 * 3000.0 / 60
+    t_switch = t0 + 50 / f1
+    sim.schedule([(t_switch, 3000.0, 537.12), (t_switch + 80 / f2, 1000.0, 537.12)])
+    times = np.concatenate([sim.advance(0.0137).time for _ in range(40)])
+    dt = np.diff(times)
+    assert np.allclose(dt[:50 * 32 - 1], 1 / (32 * f1), rtol=1e-9)
+    assert np.allclose(dt[50 * 32:50 * 32 + 80 * 32 - 1], 1 / (32 * f2), rtol=1e-9)
+    assert sim.speed == 1000.0 and not sim.scheduled
+    # Same steps offline: 50 periods at W1, 80 at W2, then W1 again.
+    flank = sim.flank
+    w1, w2 = (flank.scales.omega_ratio(r) for r in (1000.0, 3000.0))
+    ref = GearSolver(flank.model, w1, 32)
+    a = ref.step(n_mesh=50).dte
+    ref.set_omega(w2)
+    b = ref.step(n_mesh=80).dte
+    ref.set_omega(w1)
+    c = ref.step(n_mesh=10).dte
+    expected = np.concatenate([a, b, c]) * flank.scales.half_backlash
+    sim2 = RealtimeSimulation(sim.cfg, 1000.0, 537.12, 32)
+    sim2.schedule([(50 / f1, 3000.0, 537.12), (50 / f1 + 80 / f2, 1000.0, 537.12)])
+    got = np.concatenate([sim2.advance(0.011).dte for _ in range(60)])
+    assert np.allclose(got[:expected.size], expected, rtol=1e-12, atol=0)
+
+
+def test_bad_schedules_are_refused_whole(sim):
+    with pytest.raises(ConfigError, match='cmd time: invalid value'):
+        sim.schedule([(0.2, 2000.0, 537.12), (0.1, 3000.0, 537.12)])
+    with pytest.raises(ConfigError, match='cmd speed: invalid value 1.0'):
+        sim.schedule([(0.2, 2000.0, 537.12), (0.3, 1.0, 537.12)])
+    assert sim.scheduled == []

@@ -32,7 +32,7 @@ class Streams:
     """Collects the three sample streams, joint states, clock and diagnostics."""
 
     def __init__(self, node):
-        self.msgs = {'dte': [], 'contact_state': [], 'mesh_force': []}
+        self.msgs = {'dte': [], 'dte_rate': [], 'contact_state': [], 'mesh_force': []}
         self.joint, self.clock, self.diag, self.events = [], [], [], []
         for name, store in self.msgs.items():
             node.create_subscription(Float64MultiArray, f'{NS}/{name}', store.append,
@@ -80,7 +80,8 @@ def test_streams_tile_time_and_equal_the_offline_engine(start_node, ros_client):
     assert np.allclose(values, offline.dte[k - 1] * b, rtol=1e-9, atol=1e-15)
     # The three streams carry the same samples: each matches the offline run at its times.
     for name, expected in (('contact_state', offline.contact.astype(float)),
-                           ('mesh_force', offline.force * k0 * b)):
+                           ('mesh_force', offline.force * k0 * b),
+                           ('dte_rate', offline.dte_rate * b * flank.scales.omega_n)):
         got = streams.samples(name)
         idx = np.round(got[:, 0] / dt).astype(int)
         assert np.allclose(got[:, 0], idx * dt, rtol=1e-9)
@@ -112,10 +113,10 @@ def test_commands_change_speed_and_contact_and_bad_ones_are_counted(start_node, 
         store.clear()
     assert spin_until(ex, lambda: (streams.samples('contact_state')[:, 1] == 0.0).any(),
                       timeout=30)
-    for bad in ([1.0, 2.0, 3.0], [float('nan'), 10.0], [1e9, 10.0], [2000.0, -5.0],
-                [3.0, 10.0]):
+    for bad in ([1.0, 2.0, 3.0, 4.0], [float('nan'), 10.0], [1e9, 10.0], [2000.0, -5.0],
+                [3.0, 10.0], [2000.0, 100.0, 5.0, 2000.0, 100.0, 4.0]):
         cmd.publish(Float64MultiArray(data=bad))
-    assert wait_diag(ex, streams, lambda v: v['rejected_commands'] == '5')
+    assert wait_diag(ex, streams, lambda v: v['rejected_commands'] == '6')
     assert proc.alive()
     assert abs(streams.joint[-1].velocity[0] - target) < 1e-6 * target
     assert 'rejected command' in proc.log()

@@ -17,12 +17,11 @@ import time
 
 import numpy as np
 
-from .poincare import response_period
+from .summary import frequency_row, SUMMARY_STATS
 from ..engine.solver import GearSolver
 from ..params import ConfigError, SOLVER
 
-STAT_COLUMNS = ('dte_min', 'dte_max', 'dte_mean', 'dte_rms', 'dte_std', 'frac_drive',
-                'frac_separation', 'frac_backside', 'switches', 'period')
+STAT_COLUMNS = SUMMARY_STATS + ('period',)
 DIRECTIONS = ('up', 'down')
 
 
@@ -111,14 +110,15 @@ def run_sweep(model, omegas, direction='up', settings=None, samples_per_mesh=32,
             else:
                 solver.set_omega(float(w))
             solver.skip(opts['transient'])
-            points, st, _ = solver.record(rec)
+            samples = solver.record(rec, samples=True)[2]
         except (FloatingPointError, ConfigError) as exc:
             status, message = 'partial', f'stopped at omega = {w:.6g}: {exc}'
             break
+        row, points = frequency_row(samples.dte, samples.dte_rate, samples.contact, float(w),
+                                    samples_per_mesh, opts['period_max'], opts['period_tol'])
         poincare[i, :points.shape[0]] = points
-        for c in STAT_COLUMNS[:-1]:
-            stats[c][i] = getattr(st, c)
-        stats['period'][i] = response_period(points, opts['period_max'], opts['period_tol'])
+        for c in STAT_COLUMNS:
+            stats[c][i] = row[c]
         done = i + 1
         if progress is not None:
             progress(1)

@@ -188,15 +188,6 @@ class GearSolver:
         self.x[X_BRANCH] = branch_of(lam - te)
         self._credit = 0.0
 
-    @property
-    def credit(self):
-        """Dimensionless time carried over by :meth:`advance` (less than one sample)."""
-        return self._credit
-
-    @credit.setter
-    def credit(self, value):
-        self._credit = max(0.0, float(value))
-
     def set_omega(self, omega):
         """Change W; the mesh phase and the state stay where they are."""
         if isinstance(omega, bool) or not isinstance(omega, (int, float)) or not (

@@ -6,7 +6,6 @@ advances simulated time by the measured wall time x ``real_time_factor`` in one 
 call and publishes every sample of that interval, batched, stamped in simulated time.
 """
 
-import array
 import json
 import time
 
@@ -21,15 +20,17 @@ from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
+from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import SetBool, Trigger
 
-from ..bag import BagWriter
+from ..bag import BagWriter, sample_stream_cdr
 from ..config import load_config
 from ..params import ConfigError, NODE
 from ..realtime import RealtimeSimulation
 
-STREAMS = (('dte', 'dte'), ('contact_state', 'contact'), ('mesh_force', 'force'))
+STREAMS = (('dte', 'dte'), ('dte_rate', 'dte_rate'), ('contact_state', 'contact'),
+           ('mesh_force', 'force'))
+STREAM_KEYS = tuple(key for _, key in STREAMS)
 MAX_TICK_S = 0.25
 
 
@@ -42,19 +43,6 @@ def descriptor(spec):
     """
     text = f'{spec.description}; allowed: {spec.allowed()}'
     return ParameterDescriptor(description=text, read_only=spec.read_only)
-
-
-def stream_message(t, values):
-    """Float64MultiArray with data [t0, v0, t1, v1, ...] and the documented layout."""
-    n = t.size
-    inter = np.empty(2 * n)
-    inter[0::2] = t
-    inter[1::2] = values
-    msg = Float64MultiArray()
-    msg.layout.dim = [MultiArrayDimension(label='sample', size=n, stride=2 * n),
-                      MultiArrayDimension(label='t_value', size=2, stride=2)]
-    msg.data = array.array('d', inter.tobytes())
-    return msg
 
 
 def stamp(t):
@@ -101,6 +89,8 @@ class SimNode(Node):
         self.events_pub = self.create_publisher(String, '~/parameter_changes', 10)
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         self.create_subscription(Float64MultiArray, '~/cmd', self.on_cmd, reliable)
+        self.create_subscription(String, '~/annotations', self.on_annotation,
+                                 QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
         self.create_service(Trigger, '~/reset', self.on_reset)
         self.create_service(SetBool, '~/pause', self.on_pause)
         self.add_on_set_parameters_callback(self.on_set_parameters)
@@ -117,6 +107,7 @@ class SimNode(Node):
                             for topic, key in STREAMS}
         self.topic_names.update({'joint': self.resolve_topic_name('~/joint_states'),
                                  'cmd': self.resolve_topic_name('~/cmd'),
+                                 'annotations': self.resolve_topic_name('~/annotations'),
                                  'events': self.resolve_topic_name('~/parameter_changes'),
                                  'config': self.resolve_topic_name('~/model_config')})
         if p['record.path']:
@@ -139,12 +130,14 @@ class SimNode(Node):
                                  'node_parameters': json.dumps(self.params),
                                  'topics': json.dumps(self.topic_names)}}
         self.recorder = BagWriter(path, meta, flush_period)
-        for key in ('dte', 'contact', 'force'):
+        for key in STREAM_KEYS:
             self.recorder.add_topic(self.topic_names[key], 'std_msgs/msg/Float64MultiArray')
         self.recorder.add_topic(self.topic_names['joint'], 'sensor_msgs/msg/JointState')
         self.recorder.add_topic(self.topic_names['cmd'], 'std_msgs/msg/Float64MultiArray',
                                 'reliable')
         self.recorder.add_topic(self.topic_names['events'], 'std_msgs/msg/String',
+                                'reliable')
+        self.recorder.add_topic(self.topic_names['annotations'], 'std_msgs/msg/String',
                                 'reliable')
         self.recorder.add_topic(self.topic_names['config'], 'std_msgs/msg/String',
                                 'reliable')
@@ -166,16 +159,25 @@ class SimNode(Node):
             self._last_warn = now
 
     def on_cmd(self, msg):
-        data = list(msg.data)
-        self.record('cmd', msg, self.sim.time)
+        data = [float(v) for v in msg.data]
+        self.record('cmd', msg, self.sim.clock)
         try:
-            if len(data) != 2:
-                raise ConfigError(f'cmd: {len(data)} values; expected 2: [pinion_speed_rpm, '
-                                  'pinion_torque_Nm]')
-            self.sim.command(float(data[0]), float(data[1]))
+            if len(data) == 2:
+                self.sim.command(data[0], data[1])
+            elif data and len(data) % 3 == 0:
+                self.sim.schedule([(data[i + 2], data[i], data[i + 1])
+                                   for i in range(0, len(data), 3)])
+            else:
+                raise ConfigError(f'cmd: {len(data)} values; expected 2 [pinion_speed_rpm, '
+                                  'pinion_torque_Nm] or triples [rpm, torque, t_apply, ...]')
         except ConfigError as exc:
             self.rejected_commands += 1
             self.warn_throttled(f'rejected command {data}: {exc}')
+
+    def on_annotation(self, msg):
+        if self.recorder is not None:
+            self.recorder.write(self.topic_names['annotations'], {'data': msg.data},
+                                int(round(self.sim.clock * 1e9)))
 
     def on_set_parameters(self, params):
         staged = []
@@ -217,9 +219,10 @@ class SimNode(Node):
                                        self.tick)
 
     def on_reset(self, request, response):
-        self.sim.reset()
+        t = self.sim.reset()
         response.success = True
-        response.message = f'state reset to static equilibrium at t = {self.sim.time:.6f} s'
+        response.message = (f'state reset to static equilibrium at mesh phase 0, t = {t!r} s '
+                            '(simulated)')
         return response
 
     def on_pause(self, request, response):
@@ -250,10 +253,12 @@ class SimNode(Node):
         self.ticks += 1
         n = out.time.size
         if n:
-            for key in ('dte', 'contact', 'force'):
-                msg = stream_message(out.time, getattr(out, key))
-                self.pubs[key].publish(msg)
-                self.record(key, msg, out.time[0])
+            for key in STREAM_KEYS:
+                raw = sample_stream_cdr(out.time, getattr(out, key))
+                self.pubs[key].publish(raw)
+                if self.recorder is not None:
+                    self.recorder.write_raw(self.topic_names[key], raw,
+                                            int(round(out.time[0] * 1e9)))
             js = JointState()
             js.header.stamp.sec, js.header.stamp.nanosec = stamp(out.time[-1])
             js.name = ['pinion', 'gear']
@@ -267,9 +272,9 @@ class SimNode(Node):
         if self.clock_pub is not None and now - self._last_clock >= 0.01:
             self._last_clock = now
             clk = Clock()
-            clk.clock.sec, clk.clock.nanosec = stamp(self.sim.time)
+            clk.clock.sec, clk.clock.nanosec = stamp(self.sim.clock)
             self.clock_pub.publish(clk)
-            self.record('/clock', clk, self.sim.time)
+            self.record('/clock', clk, self.sim.clock)
         busy = time.monotonic() - now
         if rtf > 0 and busy > self.params['timer_period']:
             self.overruns += 1
@@ -291,7 +296,7 @@ class SimNode(Node):
             'overruns': self.overruns, 'ticks': self.ticks,
             'rejected_commands': self.rejected_commands,
             'rejected_parameters': self.rejected_parameters,
-            'simulated_time_s': self.sim.time, 'pinion_speed_rpm': self.sim.speed,
+            'simulated_time_s': self.sim.clock, 'pinion_speed_rpm': self.sim.speed,
             'pinion_torque_nm': self.sim.torque, 'omega_ratio': self.sim.omega_ratio(),
             'flank': self.sim.flank_name(), 'paused': self.paused,
             'frac_backside': counts[0] / total, 'frac_separation': counts[1] / total,
@@ -309,7 +314,7 @@ class SimNode(Node):
                      'paused' if self.paused else 'running'),
             values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
         arr = DiagnosticArray(status=[status])
-        arr.header.stamp.sec, arr.header.stamp.nanosec = stamp(self.sim.time)
+        arr.header.stamp.sec, arr.header.stamp.nanosec = stamp(self.sim.clock)
         self.diag_pub.publish(arr)
 
     def close(self):
