@@ -28,6 +28,7 @@ setup(
             'gear-dyn = gear_dyn_ros.cli:entry',
             'sim_node = gear_dyn_ros.ros.sim_node:main',
             'ramp_demo = gear_dyn_ros.ros.ramp_demo:main',
+            'sweep_commander = gear_dyn_ros.ros.sweep_commander:main',
         ],
     },
 )

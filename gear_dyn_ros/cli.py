@@ -8,7 +8,6 @@ and exits with status 2; nothing already written is removed.
 import argparse
 import csv
 import itertools
-import json
 from pathlib import Path
 import sys
 
@@ -105,6 +104,19 @@ def build_parser():
     pl = sub.add_parser('plot', help='redraw the plots of a result file without simulating')
     pl.add_argument('result', type=Path, help='result.json, result.npz or their folder')
     pl.add_argument('--out', type=Path, help='output folder (default: beside the result)')
+
+    an = sub.add_parser('analyze', help='analyze a sim_node bag: the same tables, result '
+                        'file and plots as sweep')
+    an.add_argument('bag', type=Path, help='bare .mcap file written by sim_node')
+    an.add_argument('--out', required=True, type=Path, help='output folder')
+    an.add_argument('--at', type=_float, nargs='+', metavar='W',
+                    help='also time history, phase portrait, Poincare map and spectrum of '
+                         'the steps nearest these W')
+    an.add_argument('--transient', type=_positive_int('transient'), default=1000,
+                    help='mesh periods dropped per speed plateau (bags without markers)')
+    an.add_argument('--record', type=_positive_int('record'), default=200,
+                    help='mesh periods analyzed per speed plateau (bags without markers)')
+    an.add_argument('--no-plots', action='store_true', help='tables and result file only')
 
     sub.add_parser('presets', help='list the gear-pair presets found')
     return parser
@@ -214,7 +226,7 @@ def _print_events(out):
 
 def cmd_simulate(args):
     """Run ``gear-dyn simulate``."""
-    from .analysis.spectra import amplitude_spectrum
+    from .analysis.results import save_single_run
     from .engine import GearSolver
 
     cfg, model, scales = _model(args)
@@ -225,40 +237,69 @@ def cmd_simulate(args):
                                         'period_tol')})
     solver.skip(args.transient)
     poincare, stats, samples = solver.record(args.record, samples=True)
-    freq, order, amp = amplitude_spectrum(samples.tau, samples.dte, args.omega)
-    args.out.mkdir(parents=True, exist_ok=True)
-    with open(args.out / 'time_history.csv', 'w', newline='') as fh:
-        w = csv.writer(fh)
-        w.writerow(['tau', 'dte', 'dte_rate', 'contact', 'mesh_force'])
-        for row in zip(samples.tau, samples.dte, samples.dte_rate, samples.contact,
-                       samples.force):
-            w.writerow([repr(float(row[0])), repr(float(row[1])), repr(float(row[2])),
-                        int(row[3]), repr(float(row[4]))])
-    with open(args.out / 'poincare.csv', 'w', newline='') as fh:
-        w = csv.writer(fh)
-        w.writerow(['index', 'dte', 'dte_rate'])
-        for i, (lam, rate) in enumerate(poincare):
-            w.writerow([i, repr(float(lam)), repr(float(rate))])
-    with open(args.out / 'spectrum.csv', 'w', newline='') as fh:
-        w = csv.writer(fh)
-        w.writerow(['frequency', 'order', 'amplitude'])
-        for row in zip(freq, order, amp):
-            w.writerow([repr(float(v)) for v in row])
-    from .analysis.poincare import response_period
-    period = response_period(poincare, settings.get('period_max', 32),
-                             settings.get('period_tol', 1e-6))
-    summary = {'omega': args.omega, 'period': period, **vars(stats)}
-    meta = _metadata(cfg, model, scales, settings, args, {'summary': summary})
-    with open(args.out / 'simulation.json', 'w') as fh:
-        json.dump(meta, fh, indent=2, default=lambda v: v.item() if hasattr(v, 'item')
-                  else str(v))
-    from .analysis.plotting import save_simulation_plots
-    save_simulation_plots(samples, poincare, order, amp, args.out)
-    print(f'W = {args.omega}: period {period or "none found"}, DTE {stats.dte_min:.4f} .. '
-          f'{stats.dte_max:.4f}, separation {stats.frac_separation:.1%}, backside '
-          f'{stats.frac_backside:.1%}')
+    meta = _metadata(cfg, model, scales, settings, args, {'exact_stats': vars(stats)})
+    row = save_single_run(args.out, samples, poincare, meta, settings.get('period_max', 32),
+                          settings.get('period_tol', 1e-6))
+    _print_row(args.omega, row)
     print(f'results in {args.out}')
     return 0
+
+
+def _print_row(omega, row):
+    print(f"W = {omega:.6g}: period {row['period'] or 'none found'}, DTE "
+          f"{row['dte_min']:.4f} .. {row['dte_max']:.4f}, separation "
+          f"{row['frac_separation']:.1%}, backside {row['frac_backside']:.1%}")
+
+
+def cmd_analyze(args):
+    """Run ``gear-dyn analyze``."""
+    from .analysis import results as res
+    from .analysis.plotting import save_ramp_plots, save_sweep_plots
+    from .analysis.segments import analyze_bag
+    from .bag_reader import read_sim_bag
+
+    bag = read_sim_bag(args.bag)
+    analysis = analyze_bag(bag, args.transient, args.record)
+    for w in analysis.warnings:
+        print(f'warning: {w}', file=sys.stderr)
+    args.out.mkdir(parents=True, exist_ok=True)
+    base = {'bag': str(args.bag), 'segmentation': analysis.source, 'damage': bag.damage,
+            'topics': bag.topics, 'model_at_start': bag.configs[0][1]}
+    if analysis.ramp is not None:
+        paths = res.save_ramp(args.out, analysis.ramp, base)
+        paths += save_ramp_plots(analysis.ramp, args.out)
+        print(f'ramp: {analysis.ramp["omega"].size} Poincare points, W '
+              f'{analysis.ramp["omega"].min():.4f} .. {analysis.ramp["omega"].max():.4f}')
+    for label, results in analysis.groups.items():
+        out = args.out / label if label else args.out
+        meta = dict(base, grid_point=label, config=bag.config_at(0.0)['config'])
+        res.save_result(out, results, meta)
+        if not args.no_plots:
+            save_sweep_plots(results, out, title=f'{args.bag.name} {label}'.strip())
+        for d, r in results.items():
+            print(f'{label + ": " if label else ""}{d}: {r.omega.size} steps from '
+                  f'{analysis.source}')
+        _print_events(out)
+    for target in args.at or ():
+        for w in _nearest_windows(analysis.windows, target):
+            out = args.out / f'at_{w.direction}_W{w.omega:.4f}{("_" + w.label) if w.label else ""}'
+            row = res.save_single_run(out, w, None, dict(base, omega=w.omega,
+                                                         direction=w.direction))
+            _print_row(w.omega, row)
+    print(f'results in {args.out}')
+    return 0
+
+
+def _nearest_windows(windows, omega):
+    """Pick the window nearest to W = omega in each (label, direction)."""
+    best = {}
+    for w in windows:
+        key = (w.label, w.direction)
+        if key not in best or abs(w.omega - omega) < abs(best[key].omega - omega):
+            best[key] = w
+    if not best:
+        raise ConfigError(f'--at {omega}: the bag has no steps to pick from')
+    return list(best.values())
 
 
 def cmd_plot(args):
@@ -286,8 +327,8 @@ def main(argv=None):
         if args.command == 'presets':
             print('\n'.join(list_presets()))
             return 0
-        return {'sweep': cmd_sweep, 'simulate': cmd_simulate, 'plot': cmd_plot}[
-            args.command](args)
+        return {'sweep': cmd_sweep, 'simulate': cmd_simulate, 'plot': cmd_plot,
+                'analyze': cmd_analyze}[args.command](args)
     except UsageError as exc:
         print(exc, file=sys.stderr)
         return 2

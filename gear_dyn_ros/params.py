@@ -203,6 +203,38 @@ NODE = _table(
 )
 
 
+#: Parameters of the ROS node ``gear_dyn_sweep`` (executable ``sweep_commander``).
+COMMANDER = _table(
+    ParamSpec('target', 'str', '', 'Name of the sim_node to drive', default='gear_dyn_sim'),
+    ParamSpec('gear_pair', 'str', '', 'Gear pair of that sim_node (to convert W to rpm)',
+              default='nasa_12_36'),
+    ParamSpec('direction', 'choice', '', 'Sweep direction', choices=('up', 'down', 'both'),
+              default='both'),
+    ParamSpec('unit', 'choice', '', "Unit of start/stop/step: 'omega' (W) or 'rpm'",
+              choices=('omega', 'rpm'), default='omega'),
+    ParamSpec('start', 'float', '', 'First value of the range', default=0.2, low=0.0,
+              low_open=True),
+    ParamSpec('stop', 'float', '', 'Last value of the range', default=3.5, low=0.0,
+              low_open=True),
+    ParamSpec('step', 'float', '', 'Step of the range', default=0.01, low=0.0,
+              low_open=True),
+    ParamSpec('flank', 'choice', '', "'forward' (positive speeds) or 'reverse' (negative)",
+              choices=('forward', 'reverse'), default='forward'),
+    ParamSpec('transient', 'int', 'mesh periods', 'Mesh periods held before recording',
+              default=1000, low=0, high=10 ** 7),
+    ParamSpec('record', 'int', 'mesh periods', 'Mesh periods recorded per step',
+              default=200, low=1, high=10 ** 7),
+    ParamSpec('torque_nm', 'float', 'N m', 'Pinion torque during the sweep', default=537.12,
+              low=0.0),
+    ParamSpec('sweep_parameter', 'choice', '', 'sim_node parameter stepped between sweeps '
+              "('' for none)", choices=('', 'backlash', 'damping_ratio'), default=''),
+    ParamSpec('sweep_values', 'str', '', 'Comma-separated values of sweep_parameter',
+              default=''),
+    ParamSpec('timeout_s', 'float', 's', 'Wall seconds without progress of /clock after '
+              'which sim_node counts as gone', default=10.0, low=0.1),
+)
+
+
 def markdown_table(table, columns=('name', 'kind', 'unit', 'allowed', 'default',
                                    'description')):
     """Render a spec table as a Markdown table (for the README)."""
@@ -222,5 +254,6 @@ def markdown_table(table, columns=('name', 'kind', 'unit', 'allowed', 'default',
 
 if __name__ == '__main__':
     for title, tab in (('Physical gear pair', PHYSICAL), ('Dimensionless', DIMENSIONLESS),
-                       ('Solver', SOLVER), ('sim_node', NODE)):
+                       ('Solver', SOLVER), ('sim_node', NODE),
+                       ('sweep_commander', COMMANDER)):
         print(f'### {title}\n\n{markdown_table(tab)}\n')

@@ -137,3 +137,41 @@ def save_simulation_plots(samples, poincare, order, amplitude, out_dir, periods=
         draw(ax)
         paths.append(_save(fig, out / f'{name}.png'))
     return paths
+
+
+def ramp_bifurcation(ax, ramp):
+    """Poincare points of a speed ramp against the instantaneous W."""
+    ax.plot(ramp['omega'], ramp['dte'], linestyle='none', marker='.', markersize=1.0,
+            color='black', rasterized=True)
+    ax.axhline(1.0, color='0.6', lw=0.6, ls='--')
+    ax.axhline(-1.0, color='0.6', lw=0.6, ls='--')
+    ax.set_xlabel(r'instantaneous $W = \omega_m / \omega_n$')
+    ax.set_ylabel(DTE_LABEL + ' at one mesh phase')
+    ax.set_title('Poincare points along the ramp')
+
+
+def order_map(ax, ramp, max_order=8.0):
+    """Amplitude of lambda bar by mesh order (y) along the ramp (x), log colour scale."""
+    amp = ramp['amplitude']
+    if amp.size == 0:
+        ax.set_title('Order map (ramp too short)')
+        return
+    keep = ramp['orders'] <= max_order
+    mesh = ax.pcolormesh(ramp['map_omega'], ramp['orders'][keep],
+                         np.log10(np.maximum(amp[:, keep].T, 1e-12)), shading='nearest',
+                         cmap='viridis')
+    ax.figure.colorbar(mesh, ax=ax, label='log10 amplitude of ' + DTE_LABEL)
+    ax.set_xlabel(r'$W = \omega_m / \omega_n$')
+    ax.set_ylabel('order (x mesh frequency)')
+    ax.set_title('Order map of the DTE')
+
+
+def save_ramp_plots(ramp, out_dir):
+    """Write ``ramp_bifurcation.png`` and ``order_map.png``."""
+    out = Path(out_dir)
+    paths = []
+    for name, draw in (('ramp_bifurcation', ramp_bifurcation), ('order_map', order_map)):
+        fig, ax = plt.subplots(figsize=(9, 5))
+        draw(ax, ramp)
+        paths.append(_save(fig, out / f'{name}.png'))
+    return paths

@@ -123,6 +123,8 @@ def save_result(out_dir, results, metadata):
 
 
 def _json_default(v):
+    if isinstance(v, dict):
+        return v
     if isinstance(v, np.ndarray):
         return v.tolist()
     if isinstance(v, (np.floating, np.integer)):
@@ -165,3 +167,61 @@ def load_result(path):
                                  {c: data[f'{d}_{c}'] for c in STAT_COLUMNS},
                                  info['status'], info['message'], info['elapsed_s'])
     return results, meta
+
+
+def _write_rows(path, columns, rows):
+    with open(path, 'w', newline='') as fh:
+        w = csv.writer(fh)
+        w.writerow(columns)
+        for row in rows:
+            w.writerow([_fmt(v) for v in row])
+
+
+def save_single_run(out_dir, samples, poincare, metadata, period_max=32, period_tol=1e-6):
+    """
+    Write one frequency's time history, Poincare points, spectrum, summary and plots.
+
+    ``samples`` has ``tau, dte, dte_rate, contact, omega, samples_per_mesh`` (a
+    :class:`~gear_dyn_ros.engine.Samples` or a bag step window) and optionally ``force``;
+    ``poincare`` defaults to every samples_per_mesh-th sample.  Returns the summary row.
+    """
+    from .plotting import save_simulation_plots
+    from .spectra import amplitude_spectrum
+    from .summary import frequency_row
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    spm = getattr(samples, 'samples_per_mesh', None) or int(
+        metadata.get('samples_per_mesh', 32))
+    row, points = frequency_row(samples.dte, samples.dte_rate, samples.contact,
+                                samples.omega, spm, period_max, period_tol)
+    poincare = points if poincare is None else poincare
+    force = getattr(samples, 'force', None)
+    columns = ['tau', 'dte', 'dte_rate', 'contact']
+    if force is not None:
+        columns.append('mesh_force')
+    series = [samples.tau, samples.dte, samples.dte_rate, samples.contact.astype(int)]
+    _write_rows(out / 'time_history.csv', columns,
+                zip(*(series + ([force] if force is not None else []))))
+    _write_rows(out / 'poincare.csv', ['index', 'dte', 'dte_rate'],
+                ((i, p[0], p[1]) for i, p in enumerate(poincare)))
+    freq, order, amp = amplitude_spectrum(samples.tau, samples.dte, samples.omega)
+    _write_rows(out / 'spectrum.csv', ['frequency', 'order', 'amplitude'],
+                zip(freq, order, amp))
+    meta = dict(metadata, omega=samples.omega, summary=row, versions=versions())
+    with open(out / 'simulation.json', 'w') as fh:
+        json.dump(meta, fh, indent=2, default=_json_default)
+    save_simulation_plots(samples, poincare, order, amp, out)
+    return row
+
+
+def save_ramp(out_dir, ramp, metadata):
+    """Write a ramp's Poincare points (CSV) and order map (npz + JSON metadata)."""
+    out = Path(out_dir)
+    _write_rows(out / 'ramp_poincare.csv', ['time', 'omega', 'dte'],
+                zip(ramp['time'], ramp['omega'], ramp['dte']))
+    np.savez_compressed(out / 'order_map.npz', omega=ramp['map_omega'],
+                        orders=ramp['orders'], amplitude=ramp['amplitude'])
+    with open(out / 'ramp.json', 'w') as fh:
+        json.dump(dict(metadata, versions=versions()), fh, indent=2, default=_json_default)
+    return [out / 'ramp_poincare.csv', out / 'order_map.npz']

@@ -336,6 +336,11 @@ def main(args=None):
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RuntimeError:
+        # rclpy's RCLError from a callback that was running when a signal shut the
+        # context down; anything else is re-raised.
+        if rclpy.ok():
+            raise
     except ConfigError as exc:
         print(f'sim_node: error: {exc}', flush=True)
         raise SystemExit(2)
