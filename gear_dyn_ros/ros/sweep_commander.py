@@ -1,14 +1,15 @@
 """
 ``sweep_commander``: drive sim_node through stepped up/down speed sweeps.
 
-The node is ``gear_dyn_sweep``.  For each sweep (each direction, and each value of an optional backlash or damping study)
-it sets the study parameter through sim_node's parameter services, jumps to the first
-speed, pauses sim_node, resets it to static equilibrium at mesh phase 0, sends the whole
-schedule of steps (:mod:`gear_dyn_ros.schedule`) as one command and the step markers as
-annotations (which sim_node records in its bag), resumes it and follows /clock until the
-last step ends.  Everything is counted in simulated time, so it works at any real-time
-factor.  If /clock stops advancing for ``timeout_s`` of wall time, sim_node is reported
-gone and the commander exits with status 1; bad parameters exit with status 2.
+The node is ``gear_dyn_sweep``.  For each sweep (each direction, and each value of an
+optional backlash or damping study) it sets the study parameter through sim_node's
+parameter services, jumps to the first speed, pauses sim_node, resets it to static
+equilibrium at mesh phase 0, sends the whole schedule of steps
+(:mod:`gear_dyn_ros.schedule`) as one command and the step markers as annotations (which
+sim_node records in its bag), resumes it and follows /clock until the last step ends.
+Everything is counted in simulated time, so it works at any real-time factor.  If /clock
+stops advancing for ``timeout_s`` of wall time, sim_node is reported gone and the
+commander exits with status 1; bad parameters exit with status 2.
 """
 
 import json
@@ -16,12 +17,12 @@ import re
 import sys
 import time
 
+from rcl_interfaces.msg import ParameterDescriptor
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
