@@ -148,14 +148,15 @@ class BagWriter:
     path : output ``.mcap`` file (parent folders are created).
     metadata : {name: {key: str}} MCAP metadata records (e.g. the model configuration).
     flush_period : wall seconds between forced chunk flushes.
+    chunk_size : bytes after which a chunk is finished anyway.
     """
 
-    def __init__(self, path, metadata=None, flush_period=1.0):
+    def __init__(self, path, metadata=None, flush_period=1.0, chunk_size=4 * 1024 * 1024):
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._fh = open(self.path, 'wb')
         self._writer = Writer(self._fh, compression=CompressionType.NONE,
-                              chunk_size=4 * 1024 * 1024)
+                              chunk_size=chunk_size)
         self._writer.start(profile='ros2', library='gear_dyn_ros')
         self._schemas = {}
         self._encoders = {}
