@@ -232,6 +232,8 @@ COMMANDER = _table(
               default=''),
     ParamSpec('timeout_s', 'float', 's', 'Wall seconds without progress of /clock after '
               'which sim_node counts as gone', default=10.0, low=0.1),
+    ParamSpec('startup_timeout_s', 'float', 's', 'Wall seconds to wait for sim_node to '
+              'appear', default=60.0, low=0.1),
 )
 
 

@@ -18,7 +18,7 @@ CONFIG = {'scales': {'half_backlash': B, 'omega_n': WN}, 'samples_per_mesh': SPM
 
 
 def step_signal(omega, n_periods, t0, kind):
-    """Samples of one step: (t, lambda, rate, contact) with a known response."""
+    """Make the samples of one step: (t, lambda, rate, contact), a known response."""
     period = 2 * math.pi / (omega * WN)
     t = t0 + period / SPM * np.arange(1, n_periods * SPM + 1)
     x = (t - t0) * WN * omega
@@ -35,7 +35,7 @@ def step_signal(omega, n_periods, t0, kind):
 
 
 def write_bag(path, steps, markers=True, chunk=40):
-    """A bag like sim_node's with the given (omega, kind) steps, 20 + 10 periods each."""
+    """Write a bag like sim_node's with (omega, kind) steps of 20 + 10 periods."""
     w = BagWriter(path, chunk_size=16 * 1024)
     for key in ('dte', 'dte_rate', 'contact_state'):
         w.add_topic(f'{NS}/{key}', 'std_msgs/msg/Float64MultiArray')

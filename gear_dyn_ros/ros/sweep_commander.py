@@ -175,7 +175,8 @@ class SweepCommander(Node):
         """Run every sweep; returns 0 when done, 1 when sim_node failed the sweep."""
         try:
             self.wait(lambda: self.clock is not None and self.speed is not None,
-                      f"sim_node '{self.p['target']}' (/clock and joint_states)")
+                      f"sim_node '{self.p['target']}' (/clock and joint_states)",
+                      self.p['startup_timeout_s'])
             if not self.param_client.wait_for_services(timeout_sec=self.p['timeout_s']):
                 raise SweepFailed('sim_node parameter services not available')
             directions = (('up', 'down') if self.p['direction'] == 'both'
