@@ -118,6 +118,16 @@ def build_parser():
                     help='mesh periods analyzed per speed plateau (bags without markers)')
     an.add_argument('--no-plots', action='store_true', help='tables and result file only')
 
+    st = sub.add_parser('study', help="reproduce a study: 'paper' runs every dynamic study "
+                        "of the reference paper's section 3 and writes report.md")
+    st.add_argument('name', choices=('paper',))
+    st.add_argument('--out', required=True, type=Path, help='output folder')
+    st.add_argument('--omega', nargs=3, type=_float, metavar=('START', 'STOP', 'STEP'),
+                    default=DEFAULT_OMEGA)
+    st.add_argument('--transient', type=_positive_int('transient'), default=1000)
+    st.add_argument('--record', type=_positive_int('record'), default=200)
+    st.add_argument('--workers', type=int, default=None)
+
     sub.add_parser('presets', help='list the gear-pair presets found')
     return parser
 
@@ -290,6 +300,18 @@ def cmd_analyze(args):
     return 0
 
 
+def cmd_study(args):
+    """Run ``gear-dyn study``."""
+    from .analysis.study import run_paper_study
+    from .analysis.sweep import omega_grid
+
+    omega_grid(*args.omega)
+    report = run_paper_study(args.out, args.workers, sys.stderr.isatty(), tuple(args.omega),
+                             args.transient, args.record)
+    print(f'report: {report}')
+    return 0
+
+
 def _nearest_windows(windows, omega):
     """Pick the window nearest to W = omega in each (label, direction)."""
     best = {}
@@ -328,7 +350,7 @@ def main(argv=None):
             print('\n'.join(list_presets()))
             return 0
         return {'sweep': cmd_sweep, 'simulate': cmd_simulate, 'plot': cmd_plot,
-                'analyze': cmd_analyze}[args.command](args)
+                'analyze': cmd_analyze, 'study': cmd_study}[args.command](args)
     except UsageError as exc:
         print(exc, file=sys.stderr)
         return 2

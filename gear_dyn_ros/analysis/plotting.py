@@ -175,3 +175,43 @@ def save_ramp_plots(ramp, out_dir):
         draw(ax, ramp)
         paths.append(_save(fig, out / f'{name}.png'))
     return paths
+
+
+def amplitude_overlay(ax, studies, scale=None, direction='down'):
+    """
+    Max and min of the DTE against W for several studies (one colour each).
+
+    ``studies`` maps a label to {direction: SweepResult}; ``scale`` maps a label to a
+    factor (e.g. the half backlash b, to compare physical amplitudes in m).
+    """
+    colours = plt.rcParams['axes.prop_cycle'].by_key()['color']
+    for (label, results), colour in zip(studies.items(), colours):
+        r = results[direction]
+        k = 1.0 if scale is None else scale[label]
+        ax.plot(r.omega, r.stats['dte_max'] * k, color=colour, lw=0.9, label=label)
+        ax.plot(r.omega, r.stats['dte_min'] * k, color=colour, lw=0.9)
+    ax.set_xlabel(r'$W = \omega_m / \omega_n$')
+    ax.set_ylabel('DTE (m)' if scale else DTE_LABEL)
+    ax.legend(loc='upper right', fontsize='small')
+    ax.set_title(f'Amplitude-frequency diagrams, sweep {direction}')
+
+
+def bifurcation_overlay(ax, studies, direction='down'):
+    """Poincare points against W for several studies (one colour each)."""
+    colours = plt.rcParams['axes.prop_cycle'].by_key()['color']
+    for (label, results), colour in zip(studies.items(), colours):
+        r = results[direction]
+        n = r.poincare.shape[1]
+        ax.plot(np.repeat(r.omega, n), r.poincare[:, :, 0].ravel(), linestyle='none',
+                marker='.', markersize=0.6, color=colour, label=label, rasterized=True)
+    ax.set_xlabel(r'$W = \omega_m / \omega_n$')
+    ax.set_ylabel(DTE_LABEL + ' at the Poincare phase')
+    ax.legend(loc='upper right', markerscale=12, fontsize='small')
+    ax.set_title(f'Bifurcation diagrams, sweep {direction}')
+
+
+def save_figure(draw, path, size=(9, 5)):
+    """Draw with ``draw(ax)`` into a new figure and write it to ``path``."""
+    fig, ax = plt.subplots(figsize=size)
+    draw(ax)
+    return _save(fig, path)

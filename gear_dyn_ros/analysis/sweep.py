@@ -76,7 +76,7 @@ def solver_options(settings):
 
 
 def run_sweep(model, omegas, direction='up', settings=None, samples_per_mesh=32,
-              progress=None, label=''):
+              progress=None, label='', keep_solver=False):
     """
     Sweep ``omegas`` in the given direction with continuation.
 
@@ -87,6 +87,8 @@ def run_sweep(model, omegas, direction='up', settings=None, samples_per_mesh=32,
     settings : solver settings (see :data:`gear_dyn_ros.params.SOLVER`).
     samples_per_mesh : phase-grid resolution (RK4 steps are a multiple of it).
     progress : callable called with 1 after each frequency, or None.
+    keep_solver : also return the solver, at the end of the last frequency (to record
+        more of the branch reached, e.g. a time history).
     """
     if direction not in DIRECTIONS:
         raise ConfigError(f'direction: invalid value {direction!r}; allowed: up, down')
@@ -122,9 +124,10 @@ def run_sweep(model, omegas, direction='up', settings=None, samples_per_mesh=32,
         done = i + 1
         if progress is not None:
             progress(1)
-    return SweepResult(direction, omegas[:done], poincare[:done],
-                       {c: v[:done] for c, v in stats.items()}, status, message,
-                       time.perf_counter() - t0, label)
+    result = SweepResult(direction, omegas[:done], poincare[:done],
+                         {c: v[:done] for c, v in stats.items()}, status, message,
+                         time.perf_counter() - t0, label)
+    return (result, solver) if keep_solver else result
 
 
 _QUEUE = None

@@ -1,0 +1,360 @@
+"""
+The paper's dynamic study (section 3) on the NASA preset, with a report of the findings.
+
+The report sets our results beside each finding the paper states.
+
+:func:`run_paper_study` runs, in parallel processes: forward and reverse motion up/down
+sweeps (Figs. 22, 23), the backlash study b = 0.01 ... 0.04 in (Figs. 25, 26), the damping
+study zeta = 0.01, 0.03, 0.05 (Figs. 27, 28) and the four regimes of Fig. 24 on their
+branches; it writes every result file and plot, the separation/backside tables (Tables 2,
+3) and ``report.md``.  Each finding is checked by a small rule on our numbers, and the
+report says whether we agree and, where not, why.
+"""
+
+from dataclasses import dataclass
+from pathlib import Path
+import time
+
+import numpy as np
+
+from . import results as res
+from .contact import event_rows
+from .plotting import (amplitude_overlay, bifurcation_overlay, save_figure,
+                       save_sweep_plots)
+from .sweep import omega_grid, run_sweep, sweep_grid
+from ..config import load_config
+from ..model import dimensionless_model
+
+INCH = 0.0254
+BACKLASH_IN = (0.01, 0.02, 0.03, 0.04)
+DAMPING = (0.01, 0.03, 0.05)
+#: Fig. 24: (label, W, sweep direction, what the paper reports).
+REGIMES = (('I', 0.459, 'down', 'non-periodic, complex Poincare map', 0),
+           ('II', 1.684, 'down', '2T subharmonic (two Poincare points)', 2),
+           ('III', 1.098, 'up', '1/4 subharmonic', 4),
+           ('IV', 0.512, 'up', 'unsteady, probably chaotic (fractal Poincare map)', 0))
+#: Table 2 (forward motion): (direction, kind, start W, end W) of the paper.
+TABLE2 = (('down', 'separation', 2.1043, 0.5072), ('down', 'separation', 0.4716, 0.3516),
+          ('down', 'separation', 3.362, 0.2949), ('up', 'separation', 1.8911, 2.1062),
+          ('up', 'separation', 0.8490, 1.1516), ('up', 'separation', 0.4851, 0.5120),
+          ('up', 'separation', 0.3266, 0.3362), ('down', 'backside', 0.5062, 0.4726))
+#: Table 3 (reverse motion).
+TABLE3 = (('down', 'separation', 2.0418, 1.3024), ('down', 'separation', 1.0795, 0.6551),
+          ('down', 'separation', 0.5072, 0.4438), ('up', 'separation', 1.9573, 2.0438),
+          ('up', 'separation', 0.9172, 1.0795), ('up', 'separation', 0.4927, 0.5072))
+
+
+@dataclass
+class Finding:
+    """One statement of the paper, what we find, and the verdict."""
+
+    section: str
+    paper: str
+    ours: str
+    verdict: str
+    why: str = ''
+
+
+def _models(cfg):
+    models = {'forward': dimensionless_model(cfg, 'forward')[0],
+              'reverse': dimensionless_model(cfg, 'reverse')[0]}
+    for b in BACKLASH_IN:
+        models[f'b={b}in'] = dimensionless_model(cfg, 'forward', backlash=2 * b * INCH)[0]
+    for z in DAMPING:
+        models[f'zeta={z}'] = dimensionless_model(cfg, 'forward', damping_ratio=z)[0]
+    return models
+
+
+def _near(values, target, tol):
+    return bool(np.any(np.abs(np.asarray(values) - target) <= tol))
+
+
+def _in_band(r, lo, hi):
+    return (r.omega >= lo) & (r.omega <= hi)
+
+
+def _events_md(rows, paper):
+    lines = ['| direction | kind | start W | start min | start max | end W | end min | '
+             'end max |', '|---|---|---|---|---|---|---|---|']
+    for e in rows:
+        lines.append(f"| {e['direction']} | {e['kind']} | {e['start_omega']:.4f} | "
+                     f"{e['start_dte_min']:.4f} | {e['start_dte_max']:.4f} | "
+                     f"{e['end_omega']:.4f} | {e['end_dte_min']:.4f} | "
+                     f"{e['end_dte_max']:.4f} |")
+    lines += ['', 'The paper (start W -> end W):', '']
+    lines += [f'- {d} {k}: {a} -> {b}' for d, k, a, b in paper]
+    return '\n'.join(lines)
+
+
+def _all_events(results):
+    rows = []
+    for r in results.values():
+        s = r.stats
+        rows += event_rows(r.direction, r.omega, s['dte_min'], s['dte_max'],
+                           s['frac_separation'], s['frac_backside'])
+    return rows
+
+
+def _bands(rows, kind, direction):
+    return [(e['start_omega'], e['end_omega']) for e in rows
+            if e['kind'] == kind and e['direction'] == direction]
+
+
+def check_forward(fw):
+    """Check the findings of section 3.1 (Fig. 22, Table 2) on the forward sweeps."""
+    up, down = fw['up'], fw['down']
+    rows = _all_events(fw)
+    out = []
+    low = _in_band(up, 0.0, 0.46)
+    periodic = int(np.count_nonzero(up.stats['period'][low] == 1))
+    out.append(Finding('3.1', 'Sweeping up, the response is periodic up to W = 0.46.',
+                       f'{periodic} of {int(low.sum())} up-sweep frequencies below 0.46 '
+                       'have period 1.',
+                       'agree' if periodic == low.sum() else 'partly'))
+    sep_up = _bands(rows, 'separation', 'up')
+    near = {w: any(a - 0.06 <= w <= b + 0.06 for a, b in sep_up) for w in (1 / 3, 0.5, 1.0,
+                                                                           2.0)}
+    out.append(Finding(
+        '3.1', 'Tooth separation in the sweep up near the third (W ~ 0.33) and second '
+        '(W ~ 0.5) super-harmonic resonances, the primary resonance (W ~ 1) and the '
+        'principal parametric resonance (W ~ 2); Table 2 cases D, C, B, A.',
+        'separation bands sweeping up: ' + ', '.join(f'{a:.2f}-{b:.2f}' for a, b in sep_up),
+        'agree' if all(near.values()) else 'partly',
+        '' if all(near.values()) else 'missing near W = ' + ', '.join(
+            f'{w:.2f}' for w, ok in near.items() if not ok) + ': our estimated stiffness '
+        "and TE harmonics (not the paper's FEM values) excite those resonances less."))
+    sep_down = _bands(rows, 'separation', 'down')
+    top_up = max((b for a, b in sep_up if a > 1.5), default=np.nan)
+    low_down = min((b for a, b in sep_down if a > 1.5), default=np.nan)
+    softening = np.isfinite(low_down) and np.isfinite(top_up) and low_down < 1.5
+    out.append(Finding(
+        '3.1', 'The parametric-resonance branch is softening: sweeping down, separation '
+        'persists from W ~ 2.1 far down (to 0.5072 in Table 2, case A).',
+        f'sweeping down, the separation that starts near W = 2 lasts down to '
+        f'{low_down:.3f}; sweeping up it ends at {top_up:.3f}.',
+        ('agree' if low_down <= 0.6 else 'partly') if softening else 'disagree',
+        'the down sweep stops at the primary resonance instead of 0.51: with our '
+        'stiffness/TE estimate the softening branch loses stability earlier' if softening
+        and low_down > 0.6 else ''))
+    back_down = _bands(rows, 'backside', 'down')
+    back_up = _bands(rows, 'backside', 'up')
+    out.append(Finding(
+        '3.1', 'Backside contact (a hardening branch) only in the sweep down, between W = '
+        "0.5062 and 0.4726 (case A'); none sweeping up.",
+        f"backside sweeping down: {back_down or 'none'}; sweeping up: {back_up or 'none'}; "
+        f"lowest lambda bar {down.stats['dte_min'].min():.3f}.",
+        'agree' if back_down and not back_up else 'disagree',
+        '' if back_down else 'our deepest excursion does not pass lambda bar = -1: the '
+        'response amplitude depends on the stiffness and TE harmonics, which are estimates '
+        'here'))
+    aperiodic = np.round(np.concatenate([r.omega[r.stats['period'] == 0]
+                                         for r in (up, down)]), 3).tolist()
+    unsteady = [w for w in (0.46, 0.51) if _near(aperiodic, w, 0.02)]
+    out.append(Finding(
+        '3.1', 'Unsteady (chaotic or quasi-periodic) responses near the super-harmonic '
+        'resonances, W ~ 0.46 (down) and 0.51 (up).',
+        f'frequencies with no period <= 32: {aperiodic or "none"}.',
+        'agree' if len(unsteady) == 2 else ('partly' if unsteady else 'disagree'),
+        '' if len(unsteady) == 2 else 'our super-harmonic resonances are weaker (estimated '
+        'harmonics), and stay periodic'))
+    return out, rows
+
+
+def check_reverse(rv):
+    """Check the findings on the reverse motion (Fig. 23, Table 3)."""
+    rows = _all_events(rv)
+    periods = sorted({int(p) for r in rv.values() for p in r.stats['period']})
+    backside = any(r.stats['frac_backside'].max() > 0 for r in rv.values())
+    out = [Finding('3.1', 'Reverse motion: only tooth separation, no backside contact.',
+                   f"backside contact: {'yes' if backside else 'none'}; separation bands: "
+                   f"{len([e for e in rows if e['kind'] == 'separation'])}.",
+                   'agree' if not backside and rows else 'disagree'),
+           Finding('3.1', 'Reverse motion: periodic (one line) and 2T-subharmonic (two lines) '
+                   'responses only, no complex dynamics.', f'periods found: {periods}.',
+                   'agree' if set(periods) <= {1, 2} else 'partly',
+                   '' if set(periods) <= {1, 2} else '0 = no period up to 32 found')]
+    return out, rows
+
+
+def check_backlash(studies, scales_b):
+    """Check the findings of section 3.2 (Figs. 25, 26)."""
+    back = {k: int(sum(np.count_nonzero(r.stats['frac_backside'] > 0) for r in v.values()))
+            for k, v in studies.items()}
+    amp = {k: max(float(np.max((r.stats['dte_max'] - r.stats['dte_min']) * scales_b[k]))
+                  for r in v.values()) for k, v in studies.items()}
+    keys = list(studies)
+    decreasing = all(back[a] >= back[b] for a, b in zip(keys, keys[1:]))
+    steps = [amp[b] - amp[a] for a, b in zip(keys, keys[1:])]
+    if back[keys[0]] == 0:
+        back_verdict = 'not shown'
+    elif decreasing and back[keys[-1]] == 0:
+        back_verdict = 'agree'
+    else:
+        back_verdict = 'partly' if decreasing else 'disagree'
+    if all(d > 1e-12 for d in steps):
+        amp_verdict = 'agree'
+    else:
+        amp_verdict = 'partly' if all(d >= -1e-12 for d in steps) else 'disagree'
+    return [
+        Finding('3.2', 'Increasing the backlash decreases the probability of backside '
+                'contact; none at b = 0.04 in, some at 0.01-0.03 in.',
+                'frequencies with backside contact: ' + ', '.join(f'{k}: {v}' for k, v in
+                                                                  back.items()) + '.',
+                back_verdict,
+                '' if back[keys[0]] > 0 else 'no backside contact at any backlash with our '
+                'estimated excitation (see 3.1)'),
+        Finding('3.2', 'The vibration amplitude grows with the backlash.',
+                'largest peak-to-peak DTE: ' + ', '.join(f'{k}: {v * 1e6:.0f} um' for k, v in
+                                                         amp.items()) + '.',
+                amp_verdict,
+                '' if amp_verdict == 'agree' else 'with the same stiffness for every '
+                'backlash, a response that never reaches the backside is the same in '
+                'metres whatever b is (b only shifts the origin of lambda); growth needs '
+                'backside contact or the backlash-dependent stiffness of Fig. 25'),
+        Finding('3.2', 'The mean mesh stiffness falls with the backlash (Fig. 25, thinner '
+                'teeth).', 'not modelled: changing the backlash changes b only.',
+                'not compared', 'needs the stiffness estimate of the static-stiffness work'),
+    ]
+
+
+def check_damping(studies):
+    """Check the findings of section 3.3 (Figs. 27, 28)."""
+    amp = {k: max(float(np.max(r.stats['dte_max'] - r.stats['dte_min'])) for r in v.values())
+           for k, v in studies.items()}
+    back = {k: int(sum(np.count_nonzero(r.stats['frac_backside'] > 0) for r in v.values()))
+            for k, v in studies.items()}
+    odd = {k: int(sum(np.count_nonzero(r.stats['period'] != 1) for r in v.values()))
+           for k, v in studies.items()}
+    keys = list(studies)
+    falling = all(amp[a] >= amp[b] for a, b in zip(keys, keys[1:]))
+    return [
+        Finding('3.3', 'Higher damping reduces the vibration amplitude.',
+                'largest peak-to-peak lambda bar: ' + ', '.join(f'{k}: {v:.3f}' for k, v in
+                                                                amp.items()) + '.',
+                'agree' if falling else 'disagree'),
+        Finding('3.3', 'Double-sided impacts vanish gradually with damping.',
+                'frequencies with backside contact: ' + ', '.join(f'{k}: {v}' for k, v in
+                                                                  back.items()) + '.',
+                'agree' if all(back[a] >= back[b] for a, b in zip(keys, keys[1:])) and
+                back[keys[0]] > 0 else 'not shown',
+                '' if back[keys[0]] > 0 else 'no backside contact even at zeta = 0.01 here'),
+        Finding('3.3', 'Chaotic and subharmonic responses may exist depending on damping.',
+                'frequencies not of period 1: ' + ', '.join(f'{k}: {v}' for k, v in
+                                                            odd.items()) + '.',
+                'agree' if any(odd.values()) else 'disagree'),
+    ]
+
+
+def regimes(model, settings, spm, out_dir):
+    """Fig. 24: the four regimes on their branches; returns findings."""
+    findings = []
+    grid = omega_grid(0.2, 3.5, 0.01)
+    for label, w, direction, paper, period_paper in REGIMES:
+        path = grid[grid < w] if direction == 'up' else grid[grid > w]
+        omegas = np.append(path, w)
+        _, solver = run_sweep(model, omegas, direction, settings, spm, keep_solver=True)
+        points, _, samples = solver.record(settings['record'], samples=True)
+        samples.samples_per_mesh = spm
+        row = res.save_single_run(Path(out_dir) / f'fig24_{label}', samples, points,
+                                  {'case': label, 'direction': direction})
+        ours = row['period']
+        verdict = 'agree' if ours == period_paper or (period_paper == 0 and ours == 0) else (
+            'disagree')
+        findings.append(Finding(
+            '3.1 Fig. 24', f'Case {label}, W = {w} ({direction}): {paper}.',
+            f"period {ours or 'none up to 32'}; DTE {row['dte_min']:.3f} .. "
+            f"{row['dte_max']:.3f}, separation {row['frac_separation']:.0%}.", verdict,
+            '' if verdict == 'agree' else 'the regime depends on the branch structure, '
+            'which our estimated stiffness and TE change'))
+    return findings
+
+
+def write_report(out, findings, tables, timings, settings):
+    """Write ``report.md``."""
+    counts = {v: sum(f.verdict == v for f in findings) for v in
+              ('agree', 'partly', 'disagree', 'not shown', 'not compared')}
+    lines = [
+        "# The paper's dynamic study, reproduced", '',
+        'Molaie, Samani, Zippo, Pellicano: *Spiral Bevel Gears: nonlinear dynamic model based '
+        'on accurate static stiffness evaluation*, section 3, on the NASA 12/36 preset '
+        '(`config/nasa_12_36.yaml`).', '',
+        "**Read this first.** The model and the procedure are the paper's (eq. 12-14, up and "
+        'down sweeps with continuation, 1000 transient + 200 recorded mesh periods). The '
+        'mesh stiffness harmonics, transmission error, inertias, pressure angle and the '
+        "main study's backlash are *estimates* (the paper gives no numbers for them), so "
+        'where the nonlinear regimes sit on the W axis differs; the comparison below is of '
+        'the findings the paper states in words and tables.', '',
+        f"Verdicts: {counts['agree']} agree, {counts['partly']} partly, "
+        f"{counts['disagree']} disagree, {counts['not shown'] + counts['not compared']} not "
+        'shown or not compared.', '',
+        f"Solver: RK4 with event location, {settings['steps_per_natural_period']} steps per "
+        f'natural period; {timings}.', '',
+        '## Findings', '', '| section | the paper | we find | verdict | why |',
+        '|---|---|---|---|---|']
+    for f in findings:
+        lines.append(f'| {f.section} | {f.paper} | {f.ours} | **{f.verdict}** | {f.why} |')
+    lines += ['', '## Forward motion (Fig. 22)', '',
+              '![bifurcation](forward/bifurcation.png)', '',
+              '![amplitude](forward/amplitude_frequency.png)', '',
+              '### Separation and backside contact, forward motion (Table 2)', '',
+              tables['forward'], '', '## Reverse motion (Fig. 23)', '',
+              '![bifurcation](reverse/bifurcation.png)', '',
+              '![amplitude](reverse/amplitude_frequency.png)', '',
+              '### Separation and backside contact, reverse motion (Table 3)', '',
+              tables['reverse'], '', '## Nonlinear regimes (Fig. 24)', '']
+    for label, w, direction, _, _ in REGIMES:
+        lines += [f'Case {label}, W = {w}, sweep {direction}:', '',
+                  f'![time](fig24_{label}/time_history.png) '
+                  f'![phase](fig24_{label}/phase_portrait.png) '
+                  f'![poincare](fig24_{label}/poincare_map.png)', '']
+    lines += ['## Backlash (Figs. 25, 26)', '', '![backlash](backlash_amplitude.png)', '',
+              '## Damping (Figs. 27, 28)', '', '![damping](damping_amplitude.png)', '',
+              '![damping](damping_bifurcation.png)', '']
+    path = Path(out) / 'report.md'
+    path.write_text('\n'.join(lines) + '\n')
+    return path
+
+
+def run_paper_study(out_dir, workers=None, progress=False, omega=(0.2, 3.5, 0.01),
+                    transient=1000, record=200, samples_per_mesh=32):
+    """Run every dynamic study of the paper's section 3; returns the report path."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    cfg = load_config('nasa_12_36')
+    models = _models(cfg)
+    settings = {'transient': transient, 'record': record}
+    omegas = omega_grid(*omega)
+    unique = {k: m for k, m in models.items()
+              if k in ('forward', 'reverse') or m not in (models['forward'],)}
+    done = sweep_grid(unique, omegas, ('up', 'down'), settings, samples_per_mesh, workers,
+                      progress)
+    for k, m in models.items():
+        if k not in done:
+            done[k] = done['forward']
+    t_sweeps = time.perf_counter() - t0
+    from .sweep import solver_options
+    full = solver_options(settings)
+    scales = {k: dimensionless_model(cfg, 'forward', backlash=2 * b * INCH)[1].half_backlash
+              for k, b in zip((f'b={b}in' for b in BACKLASH_IN), BACKLASH_IN)}
+    for k, results in done.items():
+        sub = out / k
+        res.save_result(sub, results, {'study': k, 'model': models[k].as_dict(),
+                                       'solver': full, 'omega': list(omega)})
+        save_sweep_plots(results, sub, title=f'NASA 12/36, {k}')
+    backlash = {k: done[k] for k in scales}
+    damping = {f'zeta={z}': done[f'zeta={z}'] for z in DAMPING}
+    save_figure(lambda ax: amplitude_overlay(ax, backlash, scales), out /
+                'backlash_amplitude.png')
+    save_figure(lambda ax: amplitude_overlay(ax, damping), out / 'damping_amplitude.png')
+    save_figure(lambda ax: bifurcation_overlay(ax, damping), out / 'damping_bifurcation.png')
+    findings, fw_rows = check_forward(done['forward'])
+    rv_findings, rv_rows = check_reverse(done['reverse'])
+    findings += rv_findings
+    findings += regimes(models['forward'], full, samples_per_mesh, out)
+    findings += check_backlash(backlash, scales)
+    findings += check_damping(damping)
+    tables = {'forward': _events_md(fw_rows, TABLE2), 'reverse': _events_md(rv_rows, TABLE3)}
+    timings = (f'{len(unique) * 2} sweeps of {omegas.size} frequencies in {t_sweeps:.1f} s, '
+               f'{time.perf_counter() - t0:.1f} s in all')
+    return write_report(out, findings, tables, timings, full)
