@@ -61,8 +61,9 @@ class SimBagData:
     """
     What a sim_node bag holds.
 
-    ``t`` sample times (s); ``streams`` maps each of :data:`STREAMS` found to values on
-    those times (NaN where a stream lacks a sample); ``configs`` is a list of
+    ``t`` sample times (s); ``streams`` maps dte, dte_rate and contact_state (those found)
+    to values on those times (NaN where a stream lacks a sample; the mesh force is not
+    needed by the analysis and not kept); ``configs`` is a list of
     (log time s, model description dict); ``annotations`` a list of dicts; ``commands``
     (log time s, data list); ``damage`` a description of where a damaged file ends, or
     ''; ``topics`` the message count of every topic read.
@@ -92,6 +93,49 @@ def _topic_key(topic):
     return None
 
 
+class _Streams:
+    """Accumulates sample streams with little memory: copies, aligned per message."""
+
+    def __init__(self):
+        self.t, self.dte = [], []
+        self.first = {}
+        self.n = 0
+        self.others = {k: [] for k in STREAMS[1:3]}
+
+    def add(self, key, arr):
+        if arr.size == 0:
+            return
+        pairs = arr.reshape(-1, 2)
+        if key == 'dte':
+            self.first[pairs[0, 0]] = (self.n, pairs.shape[0])
+            self.t.append(pairs[:, 0].copy())
+            self.dte.append(pairs[:, 1].copy())
+            self.n += pairs.shape[0]
+        elif key in self.others:
+            where = self.first.get(pairs[0, 0])
+            aligned = where is not None and where[1] == pairs.shape[0]
+            values = pairs[:, 1].astype(np.int8 if key == 'contact_state' else float)
+            self.others[key].append((where[0] if aligned else None, values,
+                                     None if aligned else pairs[:, 0].copy()))
+
+    def result(self):
+        t = np.concatenate(self.t)
+        streams = {'dte': np.concatenate(self.dte)}
+        for key, entries in self.others.items():
+            if not entries:
+                continue
+            values = np.full(t.size, np.nan)
+            for offset, v, times in entries:
+                if offset is not None:
+                    values[offset:offset + v.size] = v
+                else:
+                    idx = np.searchsorted(t, times)
+                    ok = (idx < t.size) & (t[np.minimum(idx, t.size - 1)] == times)
+                    values[idx[ok]] = v[ok]
+            streams[key] = values
+        return t, streams
+
+
 def read_sim_bag(path):
     """
     Read a sim_node bag in one pass; see :class:`SimBagData`.
@@ -99,7 +143,7 @@ def read_sim_bag(path):
     Raises ConfigError when the file cannot be read at all, has no DTE stream or no model
     configuration.
     """
-    chunks = {k: [] for k in STREAMS}
+    acc = _Streams()
     configs, annotations, commands = [], [], []
     topics = {}
     damage = ''
@@ -116,11 +160,12 @@ def read_sim_bag(path):
                 key = _topic_key(channel.topic)
                 t_log = message.log_time * 1e-9
                 try:
-                    if key in chunks:
-                        arr = decode_float64_multiarray(message.data)
-                        chunks[key].append(arr.reshape(-1, 2))
-                        if key == 'dte' and arr.size:
-                            last_t = arr[-2]
+                    if key in STREAMS:
+                        if key != 'mesh_force':
+                            arr = decode_float64_multiarray(message.data)
+                            acc.add(key, arr)
+                            if key == 'dte' and arr.size:
+                                last_t = arr[-2]
                     elif key == 'model_config':
                         configs.append((t_log, json.loads(decode_string(message.data))))
                     elif key == 'annotations':
@@ -138,24 +183,14 @@ def read_sim_bag(path):
             where = f'simulated t = {last_t:.6f} s' if last_t is not None else 'the start'
             damage = (f'the bag ends early or is corrupt ({type(exc).__name__}: {exc}); '
                       f'analyzed up to {where}')
-    if not any(chunks[k] for k in chunks) and not topics:
+    if not topics:
         raise ConfigError(f'{path}: no messages could be read'
                           + (f' ({damage})' if damage else ''))
-    if not chunks['dte']:
+    if not acc.t:
         raise ConfigError(f'{path}: no DTE stream (topic ending in /dte); topics found: '
                           + (', '.join(sorted(topics)) or 'none'))
     if not configs:
         raise ConfigError(f'{path}: no model configuration (topic ending in /model_config); '
                           'the bag was not written by sim_node or lost its start')
-    dte = np.concatenate(chunks['dte'])
-    t = dte[:, 0].copy()
-    streams = {'dte': dte[:, 1].copy()}
-    for key in STREAMS[1:]:
-        if chunks[key]:
-            pairs = np.concatenate(chunks[key])
-            idx = np.searchsorted(t, pairs[:, 0])
-            ok = (idx < t.size) & (t[np.minimum(idx, t.size - 1)] == pairs[:, 0])
-            values = np.full(t.size, np.nan)
-            values[idx[ok]] = pairs[ok, 1]
-            streams[key] = values
+    t, streams = acc.result()
     return SimBagData(t, streams, configs, annotations, commands, damage, topics)
