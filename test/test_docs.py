@@ -3,14 +3,15 @@
 from pathlib import Path
 import re
 
-from gear_dyn_ros.params import markdown_table, NODE, PHYSICAL
+from gear_dyn_ros.params import COMMANDER, markdown_table, NODE, PHYSICAL
 
 README = Path(__file__).resolve().parents[1] / 'README.md'
 
 
 def test_readme_parameter_tables_match_the_spec_table():
     text = README.read_text()
-    for marker, table in (('sim_node', NODE), ('physical', PHYSICAL)):
+    for marker, table in (('sim_node', NODE), ('physical', PHYSICAL),
+                          ('sweep_commander', COMMANDER)):
         m = re.search(rf'<!-- params:{marker} -->\n(.*?)\n<!-- end -->', text, re.S)
         assert m, marker
         assert m.group(1) == markdown_table(table), (
