@@ -128,6 +128,22 @@ def build_parser():
     st.add_argument('--record', type=_positive_int('record'), default=200)
     st.add_argument('--workers', type=int, default=None)
 
+    sf = sub.add_parser('stiffness', help='static mesh stiffness: fit LTCA/FEM tables or '
+                        'estimate from the gear geometry, into a gear-pair file')
+    ssub = sf.add_subparsers(dest='stiffness_command', parser_class=Parser)
+    fit = ssub.add_parser('fit', help='Fourier-fit LTCA/FEM tables (one per flank)')
+    fit.add_argument('tables', nargs='+', type=Path, help='CSV tables with header block')
+    est = ssub.add_parser('estimate', help='estimate from a bevel_geometry YAML file')
+    est.add_argument('geometry', type=Path, help='bevel_geometry YAML file')
+    est.add_argument('--positions', type=int, default=128, help='mesh positions per period')
+    est.add_argument('--slices', type=int, default=400, help='face-width slices')
+    for p in (fit, est):
+        p.add_argument('--config', default='nasa_12_36', help='base gear-pair file whose '
+                       'flanks are replaced (default nasa_12_36)')
+        p.add_argument('--out', required=True, type=Path, help='output folder')
+        p.add_argument('--energy', type=_float, default=0.999, help='fraction of the AC '
+                       'energy the kept harmonics capture (default 0.999)')
+
     sub.add_parser('presets', help='list the gear-pair presets found')
     return parser
 
@@ -312,6 +328,30 @@ def cmd_study(args):
     return 0
 
 
+def cmd_stiffness(args):
+    """Run ``gear-dyn stiffness fit|estimate``."""
+    from .stiffness.commands import estimate_from_geometry, fit_tables
+
+    if args.stiffness_command == 'fit':
+        path, records = fit_tables(args.tables, args.config, args.out, args.energy)
+        print(f"fitted: {', '.join(records)}")
+    elif args.stiffness_command == 'estimate':
+        if args.positions < 8 or args.slices < 1:
+            raise ConfigError('--positions: at least 8; --slices: at least 1')
+        path, report = estimate_from_geometry(args.geometry, args.config, args.out,
+                                              args.positions, args.slices, args.energy)
+        for flank, r in report.items():
+            e, iso = r['estimate'], r['iso10300_method_b']
+            print(f"{flank}: mean K_m {e['mean_stiffness_N_per_m']:.4g} N/m (ISO 10300 "
+                  f"method B {iso['mesh_stiffness_N_per_m']:.4g}), contact ratios "
+                  f"{r['contact_ratio']['transverse']:.3f} / {r['contact_ratio']['face']:.3f}"
+                  f", loaded pairs {e['loaded_pairs']}")
+    else:
+        raise UsageError('gear-dyn stiffness: error: choose fit or estimate')
+    print(f'gear pair: {path}')
+    return 0
+
+
 def _nearest_windows(windows, omega):
     """Pick the window nearest to W = omega in each (label, direction)."""
     best = {}
@@ -350,7 +390,8 @@ def main(argv=None):
             print('\n'.join(list_presets()))
             return 0
         return {'sweep': cmd_sweep, 'simulate': cmd_simulate, 'plot': cmd_plot,
-                'analyze': cmd_analyze, 'study': cmd_study}[args.command](args)
+                'analyze': cmd_analyze, 'study': cmd_study,
+                'stiffness': cmd_stiffness}[args.command](args)
     except UsageError as exc:
         print(exc, file=sys.stderr)
         return 2

@@ -1,0 +1,1 @@
+"""Static mesh stiffness: LTCA/FEM tables, Fourier fits, estimates from the geometry."""
