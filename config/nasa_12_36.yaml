@@ -6,7 +6,7 @@
 # estimates are placeholders for a computed static mesh stiffness (LTCA/FEM import or the
 # geometry-based estimate) and must not be read as the paper's data.
 model: physical
-name: NASA 12/36 spiral bevel (Appendix A; stiffness and TE estimated)
+name: NASA 12/36 spiral bevel (Appendix A; stiffness and TE estimated from the geometry)
 
 pinion:
   teeth: 12                    # PAPER Table 5
@@ -23,12 +23,12 @@ gear:
   # ESTIMATE: solid steel disc of the outer pitch radius, 1.0 in thick (m = 4.954 kg).
   inertia: 1.95911e-2          # kg m^2
 
-# ESTIMATE: not listed in the paper; 22.5 deg is the pressure angle usually quoted for
-# this NASA test pair (the gear cutter blade angle of Table 5 is 22 deg).
-normal_pressure_angle: 22.5    # deg
+# ESTIMATE: not listed in the paper.  The forward (drive) flanks are the pinion concave and
+# gear convex sides, whose cutter blade angles (Table 5) are 18.6 and 22.0 deg: 20.3 deg.
+normal_pressure_angle: 20.3    # deg
 spiral_angle: 35.0             # deg, PAPER Table 5
 # The lever arms r_p, r_g of eq. (10) default to a * pitch radius, a = cos(alpha) cos(beta)
-# = 0.756798.  (Table 5's "diameter of cylinder at the base of the tooth", 1.138 in and
+# = 0.768276.  (Table 5's "diameter of cylinder at the base of the tooth", 1.138 in and
 # 61.5 in, cannot be base-circle diameters of a 7.0 in gear and is not used.)
 
 # PAPER section 3.2 studies b = 0.01 ... 0.04 in; the main study's value is not stated.
@@ -42,36 +42,31 @@ mesh_damping: always           # PAPER eq. (9): C_m (lambda' - e') acts in every
 backside_stiffness: same       # PAPER eq. (12): one K_m for both contact sides
 
 flanks:
+  # FROM THE GEOMETRY: `gear-dyn stiffness estimate config/nasa_12_36_geometry.yaml` (ISO
+  # 10300-1 virtual gears of Appendix A, potential-energy tooth-pair stiffness, sliced face,
+  # estimated ease-off, load balance at 537.12 N m; Fourier series keeping 99.9 % of the AC
+  # energy).  The geometry is the paper's; the ease-off and the flank pressure angles are
+  # estimates (see that file), so these are estimates too, not the paper's FEM results.
+  # Mean stiffness: ISO 10300 Method B gives 4.318e8 N/m for both flanks.
   forward:
-    # ESTIMATE of the mean mesh stiffness along the line of action: ISO 10300-1 method B
-    # mesh stiffness c_gamma = 20 N/(mm um) times the effective face width 0.85 x 25.4 mm
-    # = 4.318e8 N/m.  Harmonics: shape only, following what the paper states of its FEM
-    # result (section 3.2): first harmonic about 5 x the second, negligible from the 6th,
-    # contact ratio between 1 and 2 (Fig. 11); amplitude of the first set to 10 % of k0.
     stiffness:
-      mean: 4.318e8                                      # N/m
-      cos: [-4.318e7, -8.636e6, -3.454e6, -1.727e6, -8.64e5]
-      sin: [-8.636e6, 2.159e6]
-    # ESTIMATE of the geometric (unloaded) TE along the line of action: a parabolic TE
-    # curve per mesh cycle, as face-milled mismatched flanks give (Fig. 14, 20), of about
-    # 40 urad gear rotation peak to peak; its cosine series falls as 1/j^2.
+      mean: 4.0649e+08                                      # N/m
+      cos: [2.2973e+07, 3.1669e+06, 8.6356e+05, 69985, 3.1745e+05, -47010]   # N/m
+      sin: [-6.4087e+05, 3.5562e+06, 8.8068e+05, -1.2252e+05, 1.2536e+06, 2.5158e+05]
     transmission_error:
-      cos: [1.2e-6, -3.0e-7, 1.33e-7, -7.5e-8, 4.8e-8]   # m
-      sin: []
+      cos: [1.7343e-06, 3.8502e-07, 1.3694e-07, 5.2148e-08, 1.5017e-08, -3.0628e-09, -1.1971e-08]   # m
+      sin: [4.8379e-07, 2.3293e-07, 1.4562e-07, 9.9529e-08, 7.026e-08, 4.9744e-08, 3.4551e-08]
   reverse:
-    # ESTIMATE: the reverse (coast) flank loaded.  The paper's reverse-motion results
-    # (Table 3: larger lambda bar at the same torque) point to a softer mesh; taken as
-    # 0.85 x the forward mean with a larger first harmonic (12 %) and its own phase.
     stiffness:
-      mean: 3.670e8                                      # N/m
-      cos: [-4.404e7, -8.81e6, -3.52e6, -1.76e6, -8.8e5]
-      sin: [1.101e7, -2.20e6]
+      mean: 4.0637e+08                                      # N/m
+      cos: [3.2434e+07, 7.1676e+05, 1.5006e+06, 1.3218e+06, 96923]   # N/m
+      sin: [-8.0134e+06, 3.2866e+06, 2.1587e+05, -4.0441e+05, 8.6613e+05]
     transmission_error:
-      cos: [1.6e-6, -4.0e-7, 1.78e-7, -1.0e-7, 6.4e-8]   # m
-      sin: [2.0e-7]
+      cos: [1.8569e-06, 4.5782e-07, 1.9874e-07, 1.0809e-07, 6.6169e-08, 4.3427e-08, 2.9746e-08]   # m
+      sin: [1.8252e-07, 9.0874e-08, 6.0158e-08, 4.4673e-08, 3.5283e-08, 2.8942e-08, 2.4343e-08]
 
 notes: >-
-  Dimensional data from Appendix A of the reference paper; mesh stiffness, transmission
-  error, inertias, pressure angle and backlash are estimates (see the comments of this
-  file).  With them: m_eq = 0.5786 kg, omega_n = 27317 rad/s (4348 Hz), static deflection
-  64.1 um, T_m bar = 0.2525 on the forward flank.
+  Dimensional data from Appendix A of the reference paper; mesh stiffness and
+  transmission error estimated from the Appendix A geometry by gear-dyn stiffness estimate
+  (config/nasa_12_36_geometry.yaml); inertias, pressure angle, ease-off and backlash are
+  estimates (see the comments of this file).

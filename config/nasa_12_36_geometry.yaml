@@ -27,16 +27,18 @@ young_modulus: 2.0684e11         # 30e6 psi
 poisson_ratio: 0.3
 pinion_torque: 537.12            # N m, section 3.1
 backlash: 5.08e-4                # m, as the dynamic preset (2b = 0.02 in), thins both teeth
-# ESTIMATE of the ease-off (mismatch) of a face-milled, ground pair: parabolic crowning,
-# sized so the unloaded TE is a few micrometres as Fig. 14 suggests.
+# ESTIMATE of the ease-off (mismatch) of a face-milled, ground pair: parabolic crowning.
+# The profile crowning is sized so that the first stiffness harmonic is about 5 times the
+# second, as section 3.2 states of the FEM result (15 um gives 4.8; 6 um would give 3.7);
+# the unloaded TE is then a few micrometres, the order Fig. 14 suggests.
 ease_off:
-  profile_crowning: 6.0e-6
+  profile_crowning: 15.0e-6
   lengthwise_crowning: 12.0e-6
   bias: 0.0
 # The reverse (coast) flanks: pinion convex / gear concave, blade angles 24.9 and 22.0 deg.
 reverse:
   normal_pressure_angle: 23.45
   ease_off:
-    profile_crowning: 6.0e-6
+    profile_crowning: 15.0e-6
     lengthwise_crowning: 12.0e-6
     bias: 0.0

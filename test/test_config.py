@@ -12,16 +12,18 @@ from gear_dyn_ros.params import ConfigError, PHYSICAL
 def test_nasa_preset_converts_with_the_papers_formulas():
     cfg = load_config('nasa_12_36')
     model, sc = dimensionless_model(cfg)
-    a = math.cos(math.radians(22.5)) * math.cos(math.radians(35.0))
+    a = math.cos(math.radians(20.3)) * math.cos(math.radians(35.0))
+    fwd = cfg['flanks']['forward']
+    k0 = fwd['stiffness']['mean']
     assert sc.a == pytest.approx(a)
     r_p, r_g = a * cfg['pinion']['pitch_radius'], a * cfg['gear']['pitch_radius']
     m_eq = 1 / (r_p ** 2 / cfg['pinion']['inertia'] + r_g ** 2 / cfg['gear']['inertia'])
     assert sc.m_eq == pytest.approx(m_eq)
-    assert sc.omega_n == pytest.approx(math.sqrt(4.318e8 / m_eq))
+    assert sc.omega_n == pytest.approx(math.sqrt(k0 / m_eq))
     b = cfg['backlash'] / 2
-    assert model.load == pytest.approx(537.12 / r_p / (b * 4.318e8))
-    assert model.stiffness_cos[0] == pytest.approx(-0.1)
-    assert model.te_cos[0] == pytest.approx(1.2e-6 / b)
+    assert model.load == pytest.approx(537.12 / r_p / (b * k0))
+    assert model.stiffness_cos[0] == pytest.approx(fwd['stiffness']['cos'][0] / k0)
+    assert model.te_cos[0] == pytest.approx(fwd['transmission_error']['cos'][0] / b)
     # Table 4: 100 rpm pinion, 12 teeth -> 20 Hz mesh frequency.
     assert sc.mesh_frequency_hz(100.0) == pytest.approx(20.0)
     assert sc.pinion_rpm(sc.omega_ratio(1234.0)) == pytest.approx(1234.0)
@@ -31,7 +33,7 @@ def test_reverse_flank_uses_its_own_stiffness_and_scales():
     cfg = load_config('nasa_12_36')
     fwd, sf = dimensionless_model(cfg, 'forward')
     rev, sr = dimensionless_model(cfg, 'reverse')
-    assert sr.k0 == pytest.approx(3.670e8)
+    assert sr.k0 == cfg['flanks']['reverse']['stiffness']['mean'] != sf.k0
     assert sr.omega_n < sf.omega_n
     assert rev.load > fwd.load
     neg, sn = dimensionless_model(load_config('nasa_12_36', ['pinion_speed=-500']))
@@ -41,7 +43,8 @@ def test_reverse_flank_uses_its_own_stiffness_and_scales():
 def test_opposite_flank_backside_stiffness():
     cfg = load_config('nasa_12_36', ['backside_stiffness=opposite_flank'])
     model, _ = dimensionless_model(cfg, 'forward')
-    assert model.back_mean == pytest.approx(3.670e8 / 4.318e8)
+    means = [cfg['flanks'][f]['stiffness']['mean'] for f in ('reverse', 'forward')]
+    assert model.back_mean == pytest.approx(means[0] / means[1])
 
 
 def test_dimensionless_file_from_the_issue(literature_yaml):

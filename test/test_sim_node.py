@@ -241,7 +241,8 @@ def test_sigint_closes_a_complete_bag_readable_by_mcap_and_rosbags(start_node, r
     with open(bag, 'rb') as fh:
         meta = {m.name: m.metadata for m in make_reader(fh).iter_metadata()}
     assert 'serialized_metadata' in meta['rosbag2']
-    assert json.loads(meta['gear_dyn_ros']['model'])['scales']['k0'] == 4.318e8
+    k0 = load_config('nasa_12_36')['flanks']['forward']['stiffness']['mean']
+    assert json.loads(meta['gear_dyn_ros']['model'])['scales']['k0'] == k0
     with AnyReader([Path(bag)]) as reader:
         counts = {c.topic: c.msgcount for c in reader.connections}
         assert counts[f'{NS}/dte'] == len(dte)

@@ -17,7 +17,7 @@ from gear_dyn_ros.stiffness.tooth_pair import hertz_stiffness, tooth_compliance
 ROOT = __import__('pathlib').Path(__file__).resolve().parents[1]
 GEOMETRY = load_yaml((ROOT / 'config' / 'nasa_12_36_geometry.yaml').read_text())
 CFG = load_config('nasa_12_36')
-A = math.cos(math.radians(22.5)) * math.cos(math.radians(35.0))
+A = math.cos(math.radians(CFG['normal_pressure_angle'])) * math.cos(math.radians(35.0))
 K_COS, K_SIN, E_COS = (-3e7, 5e6, 1e6), (2e6, 0.0, -4e5), (1.2e-6, -3e-7)
 
 

@@ -98,7 +98,7 @@ class VirtualGears:
 
     def iso_mesh_stiffness(self, c_gamma=20e9):
         """
-        Method B mean mesh stiffness c_gamma x b_eff (b_eff = 0.85 b), N/m.
+        Return the Method B mean mesh stiffness c_gamma x b_eff (b_eff = 0.85 b), N/m.
 
         ``c_gamma`` is 20 N/(mm um) = 2e10 N/m^2; the value is in ISO's transverse
         base-plane convention.
