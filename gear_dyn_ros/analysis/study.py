@@ -11,6 +11,7 @@ branches; it writes every result file and plot, the separation/backside tables (
 report says whether we agree and, where not, why.
 """
 
+import copy
 from dataclasses import dataclass
 from pathlib import Path
 import time
@@ -26,6 +27,7 @@ from ..config import load_config
 from ..model import dimensionless_model
 
 INCH = 0.0254
+GEOMETRY_FILE = 'nasa_12_36_geometry.yaml'
 BACKLASH_IN = (0.01, 0.02, 0.03, 0.04)
 DAMPING = (0.01, 0.03, 0.05)
 #: Fig. 24: (label, W, sweep direction, what the paper reports).
@@ -55,11 +57,25 @@ class Finding:
     why: str = ''
 
 
+def _backlash_config(cfg, backlash):
+    """
+    Re-estimate the preset's forward-flank stiffness and TE for a backlash (thinner teeth).
+
+    The paper recomputes the mesh stiffness for every backlash (Fig. 25).
+    """
+    from ..stiffness.commands import estimate_flank
+    out = copy.deepcopy(cfg)
+    out['flanks']['forward'] = estimate_flank(GEOMETRY_FILE, 'forward', backlash=backlash)
+    out['backlash'] = backlash
+    return out
+
+
 def _models(cfg):
     models = {'forward': dimensionless_model(cfg, 'forward')[0],
               'reverse': dimensionless_model(cfg, 'reverse')[0]}
     for b in BACKLASH_IN:
-        models[f'b={b}in'] = dimensionless_model(cfg, 'forward', backlash=2 * b * INCH)[0]
+        models[f'b={b}in'] = dimensionless_model(_backlash_config(cfg, 2 * b * INCH),
+                                                 'forward')[0]
     for z in DAMPING:
         models[f'zeta={z}'] = dimensionless_model(cfg, 'forward', damping_ratio=z)[0]
     return models
@@ -125,17 +141,18 @@ def check_forward(fw):
         "and TE harmonics (not the paper's FEM values) excite those resonances less."))
     sep_down = _bands(rows, 'separation', 'down')
     top_up = max((b for a, b in sep_up if a > 1.5), default=np.nan)
+    start_up = min((a for a, b in sep_up if a > 1.5), default=np.nan)
     low_down = min((b for a, b in sep_down if a > 1.5), default=np.nan)
-    softening = np.isfinite(low_down) and np.isfinite(top_up) and low_down < 1.5
+    softening = np.isfinite(low_down) and np.isfinite(start_up) and low_down < start_up
     out.append(Finding(
         '3.1', 'The parametric-resonance branch is softening: sweeping down, separation '
         'persists from W ~ 2.1 far down (to 0.5072 in Table 2, case A).',
         f'sweeping down, the separation that starts near W = 2 lasts down to '
         f'{low_down:.3f}; sweeping up it ends at {top_up:.3f}.',
         ('agree' if low_down <= 0.6 else 'partly') if softening else 'disagree',
-        'the down sweep stops at the primary resonance instead of 0.51: with our '
-        'stiffness/TE estimate the softening branch loses stability earlier' if softening
-        and low_down > 0.6 else ''))
+        f'the softening branch ends at W = {low_down:.2f} instead of 0.51: with our '
+        'stiffness/TE estimate it loses stability earlier' if softening and low_down > 0.6
+        else ''))
     back_down = _bands(rows, 'backside', 'down')
     back_up = _bands(rows, 'backside', 'up')
     out.append(Finding(
@@ -176,7 +193,7 @@ def check_reverse(rv):
     return out, rows
 
 
-def check_backlash(studies, scales_b):
+def check_backlash(studies, scales_b, means):
     """Check the findings of section 3.2 (Figs. 25, 26)."""
     back = {k: int(sum(np.count_nonzero(r.stats['frac_backside'] > 0) for r in v.values()))
             for k, v in studies.items()}
@@ -207,13 +224,14 @@ def check_backlash(studies, scales_b):
                 'largest peak-to-peak DTE: ' + ', '.join(f'{k}: {v * 1e6:.0f} um' for k, v in
                                                          amp.items()) + '.',
                 amp_verdict,
-                '' if amp_verdict == 'agree' else 'with the same stiffness for every '
-                'backlash, a response that never reaches the backside is the same in '
-                'metres whatever b is (b only shifts the origin of lambda); growth needs '
-                'backside contact or the backlash-dependent stiffness of Fig. 25'),
+                '' if amp_verdict == 'agree' else 'a response that never reaches the '
+                'backside depends on b only through the stiffness (b shifts the origin of '
+                'lambda); the small stiffness change of thinner teeth moves it little'),
         Finding('3.2', 'The mean mesh stiffness falls with the backlash (Fig. 25, thinner '
-                'teeth).', 'not modelled: changing the backlash changes b only.',
-                'not compared', 'needs the stiffness estimate of the static-stiffness work'),
+                'teeth).', 'mean K_m from the geometry estimate: ' + ', '.join(
+                    f'{k}: {v:.4g} N/m' for k, v in means.items()) + '.',
+                'agree' if all(means[a] > means[b] for a, b in zip(keys, keys[1:])) else
+                'disagree'),
     ]
 
 
@@ -335,8 +353,9 @@ def run_paper_study(out_dir, workers=None, progress=False, omega=(0.2, 3.5, 0.01
     t_sweeps = time.perf_counter() - t0
     from .sweep import solver_options
     full = solver_options(settings)
-    scales = {k: dimensionless_model(cfg, 'forward', backlash=2 * b * INCH)[1].half_backlash
-              for k, b in zip((f'b={b}in' for b in BACKLASH_IN), BACKLASH_IN)}
+    scales = {f'b={b}in': b * INCH for b in BACKLASH_IN}
+    means = {f'b={b}in': _backlash_config(cfg, 2 * b * INCH)['flanks']['forward'][
+        'stiffness']['mean'] for b in BACKLASH_IN}
     for k, results in done.items():
         sub = out / k
         res.save_result(sub, results, {'study': k, 'model': models[k].as_dict(),
@@ -352,7 +371,7 @@ def run_paper_study(out_dir, workers=None, progress=False, omega=(0.2, 3.5, 0.01
     rv_findings, rv_rows = check_reverse(done['reverse'])
     findings += rv_findings
     findings += regimes(models['forward'], full, samples_per_mesh, out)
-    findings += check_backlash(backlash, scales)
+    findings += check_backlash(backlash, scales, means)
     findings += check_damping(damping)
     tables = {'forward': _events_md(fw_rows, TABLE2), 'reverse': _events_md(rv_rows, TABLE3)}
     timings = (f'{len(unique) * 2} sweeps of {omegas.size} frequencies in {t_sweeps:.1f} s, '

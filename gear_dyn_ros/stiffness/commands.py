@@ -18,7 +18,7 @@ from .geometry import validate_geometry
 from .mesh_model import estimate_mesh
 from .output import flank_entry, write_fit_record, write_gear_pair
 from .tables import read_table
-from ..config import load_config, load_yaml
+from ..config import config_dirs, load_config, load_yaml
 from ..params import ConfigError
 
 
@@ -73,6 +73,28 @@ def _flank_geometry(raw, flank):
             else:
                 data[key] = value
     return validate_geometry(data)
+
+
+def estimate_flank(geometry, flank='forward', positions=128, slices=400, energy=0.999,
+                   **overrides):
+    """
+    Estimate the ``flanks.<flank>`` entry (stiffness and TE series) from a geometry file.
+
+    ``geometry`` is a path or a file name in the config folders; ``overrides`` replace
+    geometry scalars (e.g. ``backlash`` for thinner teeth).
+    """
+    path = Path(geometry)
+    if not path.is_file():
+        path = next((d / geometry for d in config_dirs() if (d / geometry).is_file()), path)
+    try:
+        with open(path) as fh:
+            raw = load_yaml(fh)
+    except OSError as exc:
+        raise ConfigError(f'{geometry}: cannot read ({exc.strerror})') from None
+    g = dict(_flank_geometry(raw, flank), **overrides)
+    est = estimate_mesh(g, positions, slices)
+    return flank_entry(fit_series(est.phase, est.stiffness, positions, energy),
+                       fit_series(est.phase, est.ute, positions, energy))
 
 
 def estimate_from_geometry(geometry_path, base, out, positions=128, slices=400,
