@@ -25,6 +25,21 @@ from gear_dyn_ros.config import load_config
 from gear_dyn_ros.engine import GearSolver
 from gear_dyn_ros.engine.reference import poincare_points
 from gear_dyn_ros.model import dimensionless_model
+from gear_dyn_ros.params import SOLVER
+
+DEFAULT_STEPS = SOLVER['steps_per_natural_period'].default
+
+
+def ours(model, omega, n_compare, n_timing, ref, steps):
+    """Error over n_compare periods and seconds per mesh period of our RK4 at ``steps``."""
+    GearSolver(model, omega, steps_per_natural_period=steps).skip(1)  # compile, cache
+    err = np.max(np.abs(GearSolver(model, omega, steps_per_natural_period=steps)
+                        .record(n_compare)[0] - ref))
+    timed = GearSolver(model, omega, steps_per_natural_period=steps)
+    t0 = time.perf_counter()
+    timed.skip(n_timing - 200)
+    timed.record(200)
+    return err, (time.perf_counter() - t0) / n_timing
 
 
 def one_point(model, omega, n_compare, n_timing):
@@ -37,19 +52,17 @@ def one_point(model, omega, n_compare, n_timing):
                                   atol=1e-10)
     t_radau = (time.perf_counter() - t0) / n_compare
 
-    ours = GearSolver(model, omega)
-    ours.skip(1)  # compile / load the kernel cache outside the timing
-    ours = GearSolver(model, omega)
-    err_ours = np.max(np.abs(ours.record(n_compare)[0] - ref))
-    timed = GearSolver(model, omega)
-    t0 = time.perf_counter()
-    timed.skip(n_timing - 200)
-    timed.record(200)
-    t_ours = (time.perf_counter() - t0) / n_timing
-    return {'omega': omega, 'radau_s_per_period': t_radau,
-            'radau_error': np.max(np.abs(radau - ref)), 'radau_nfev': nfev,
-            'ours_s_per_period': t_ours, 'ours_error': err_ours,
-            'ratio': t_radau / t_ours}
+    err_radau = np.max(np.abs(radau - ref))
+    err, t_ours = ours(model, omega, n_compare, n_timing, ref, DEFAULT_STEPS)
+    steps = DEFAULT_STEPS
+    matched_err, matched_t = err, t_ours
+    while matched_err > err_radau and steps < 16 * DEFAULT_STEPS:
+        steps *= 2
+        matched_err, matched_t = ours(model, omega, n_compare, n_timing, ref, steps)
+    return {'omega': omega, 'radau_s_per_period': t_radau, 'radau_error': err_radau,
+            'radau_nfev': nfev, 'ours_s_per_period': t_ours, 'ours_error': err,
+            'ratio': t_radau / t_ours, 'matched_steps': steps, 'matched_error': matched_err,
+            'matched_ratio': t_radau / matched_t}
 
 
 def full_sweep(model, n_omega, workers):
@@ -60,7 +73,8 @@ def full_sweep(model, n_omega, workers):
     t0 = time.perf_counter()
     res = sweep(model, omegas, settings=settings, workers=workers)
     wall = time.perf_counter() - t0
-    fine = sweep(model, omegas, settings=dict(settings, steps_per_natural_period=1024),
+    fine = sweep(model, omegas, settings=dict(settings,
+                                              steps_per_natural_period=8 * DEFAULT_STEPS),
                  workers=workers)
     worst, n_periodic = 0.0, 0
     for d in ('up', 'down'):
@@ -91,6 +105,9 @@ def main():
         print(f"   W = {w}: Radau rtol 1e-8 {r['radau_s_per_period'] * 1e3:8.2f} ms/period, "
               f"error {r['radau_error']:.1e} | ours {r['ours_s_per_period'] * 1e6:6.2f} "
               f"us/period, error {r['ours_error']:.1e} | ratio {r['ratio']:,.0f}x")
+        print(f"            at equal or better accuracy: ours with {r['matched_steps']} "
+              f"steps per natural period, error {r['matched_error']:.1e}, ratio "
+              f"{r['matched_ratio']:,.0f}x")
     print(f'2. full sweep, {args.sweep_points} frequencies up and down, 1200 mesh periods '
           f'each, {args.workers} processes')
     s = full_sweep(model, args.sweep_points, args.workers)

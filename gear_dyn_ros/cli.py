@@ -67,8 +67,8 @@ def _add_model_options(p):
     p.add_argument('--samples-per-mesh', type=int, default=32,
                    help='samples per mesh period (default 32)')
     p.add_argument('--steps-per-natural-period', type=_positive_int(
-        'steps_per_natural_period'), default=512, help='RK4 steps per natural period '
-        '(default 512)')
+        'steps_per_natural_period'), default=1024, help='RK4 steps per natural period '
+        '(default 1024)')
     p.add_argument('--solver', action='append', default=[], metavar='KEY=VALUE',
                    help='any other solver setting (period_max, period_tol, rtol, atol, '
                         'min_steps_per_mesh, poincare_phase)')

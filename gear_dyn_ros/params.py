@@ -144,7 +144,7 @@ SOLVER = _table(
               default='rk4'),
     ParamSpec('steps_per_natural_period', 'int', '', 'RK4 resolution: RK4 steps per mesh '
               'period >= max(min_steps_per_mesh, ceil(this / W))', low=8, high=100000,
-              default=512),
+              default=1024),
     ParamSpec('min_steps_per_mesh', 'int', '', 'Lower bound of RK4 steps per mesh period',
               low=8, high=100000, default=64),
     ParamSpec('rtol', 'float', '', 'DOPRI5 relative tolerance', low=1e-14, high=1e-2,

@@ -5,7 +5,7 @@ import pytest
 
 from gear_dyn_ros.engine import GearSolver, steps_per_mesh
 from gear_dyn_ros.model import Dimensionless
-from gear_dyn_ros.params import ConfigError
+from gear_dyn_ros.params import ConfigError, SOLVER
 
 MODEL = Dimensionless(damping_ratio=0.05, load=0.1, stiffness_cos=(-0.2, -0.1),
                       te_cos=(0.01, 0.004))
@@ -14,8 +14,9 @@ MODEL = Dimensionless(damping_ratio=0.05, load=0.1, stiffness_cos=(-0.2, -0.1),
 def test_steps_per_mesh_is_a_multiple_of_the_samples():
     for w in (0.05, 0.3, 1.0, 2.7):
         n, sub = steps_per_mesh(w, 32)
+        spn = SOLVER['steps_per_natural_period'].default
         assert n % 32 == 0 and n >= 64 and n >= 64 / w
-        assert n * sub >= 512 / w and (sub - 1) * n < 512 / w
+        assert n * sub >= spn / w and (sub - 1) * n < spn / w
 
 
 def test_split_calls_give_the_same_samples_as_one_call():

@@ -83,7 +83,7 @@ class Stats:
                    int(acc[S_SWITCHES]))
 
 
-def steps_per_mesh(omega, samples_per_mesh, steps_per_natural_period=512,
+def steps_per_mesh(omega, samples_per_mesh, steps_per_natural_period=1024,
                    min_steps_per_mesh=64):
     """
     Choose the macro-step grid and the RK4 sub-steps per macro step at ratio W.

@@ -14,6 +14,7 @@ import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor
 from rcl_interfaces.msg import SetParametersResult
 import rclpy
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
@@ -31,6 +32,10 @@ from ..realtime import RealtimeSimulation
 STREAMS = (('dte', 'dte'), ('dte_rate', 'dte_rate'), ('contact_state', 'contact'),
            ('mesh_force', 'force'))
 STREAM_KEYS = tuple(key for _, key in STREAMS)
+# No QoS event handlers: rclpy adds each to the wait set on every spin, which at 100 ticks
+# per second costs more CPU than the simulation itself.
+QUIET_PUB = {'event_callbacks': PublisherEventCallbacks(use_default_callbacks=False)}
+QUIET_SUB = {'event_callbacks': SubscriptionEventCallbacks(use_default_callbacks=False)}
 MAX_TICK_S = 0.25
 
 
@@ -79,18 +84,20 @@ class SimNode(Node):
         self.sim.warm_up()
 
         self.pubs = {key: self.create_publisher(Float64MultiArray, f'~/{topic}',
-                                                qos_profile_sensor_data)
+                                                qos_profile_sensor_data, **QUIET_PUB)
                      for topic, key in STREAMS}
         self.joint_pub = self.create_publisher(JointState, '~/joint_states',
-                                               qos_profile_sensor_data)
-        self.clock_pub = (self.create_publisher(Clock, '/clock', 10) if p['publish_clock']
-                          else None)
-        self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self.events_pub = self.create_publisher(String, '~/parameter_changes', 10)
+                                               qos_profile_sensor_data, **QUIET_PUB)
+        self.clock_pub = (self.create_publisher(Clock, '/clock', 10, **QUIET_PUB)
+                          if p['publish_clock'] else None)
+        self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10, **QUIET_PUB)
+        self.events_pub = self.create_publisher(String, '~/parameter_changes', 10, **QUIET_PUB)
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        self.create_subscription(Float64MultiArray, '~/cmd', self.on_cmd, reliable)
+        self.create_subscription(Float64MultiArray, '~/cmd', self.on_cmd, reliable,
+                                 **QUIET_SUB)
         self.create_subscription(String, '~/annotations', self.on_annotation,
-                                 QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
+                                 QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE),
+                                 **QUIET_SUB)
         self.create_service(Trigger, '~/reset', self.on_reset)
         self.create_service(SetBool, '~/pause', self.on_pause)
         self.add_on_set_parameters_callback(self.on_set_parameters)
