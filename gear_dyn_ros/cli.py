@@ -8,6 +8,7 @@ and exits with status 2; nothing already written is removed.
 import argparse
 import csv
 import itertools
+import json
 from pathlib import Path
 import sys
 
@@ -50,6 +51,13 @@ def _float(text):
         raise argparse.ArgumentTypeError(f'{text!r} is not a number') from None
 
 
+def _add_window_options(p, where):
+    p.add_argument('--transient', type=_positive_int('transient'), default=1000,
+                   help=f'mesh periods discarded {where} (default 1000)')
+    p.add_argument('--record', type=_positive_int('record'), default=200,
+                   help=f'mesh periods recorded {where} (default 200)')
+
+
 def _add_model_options(p):
     p.add_argument('config', help='gear-pair YAML file or preset name '
                    f'({", ".join(list_presets()) or "none found"})')
@@ -58,10 +66,7 @@ def _add_model_options(p):
     p.add_argument('--flank', choices=('forward', 'reverse'),
                    help='loaded flank (physical files; default from the sign of '
                         'pinion_speed)')
-    p.add_argument('--transient', type=_positive_int('transient'), default=1000,
-                   help='mesh periods discarded per frequency (default 1000)')
-    p.add_argument('--record', type=_positive_int('record'), default=200,
-                   help='mesh periods recorded per frequency (default 200)')
+    _add_window_options(p, 'per frequency')
     p.add_argument('--method', choices=('rk4', 'dopri5'), default='rk4',
                    help='integrator (default rk4; dopri5 is the adaptive reference)')
     p.add_argument('--samples-per-mesh', type=int, default=32,
@@ -112,10 +117,7 @@ def build_parser():
     an.add_argument('--at', type=_float, nargs='+', metavar='W',
                     help='also time history, phase portrait, Poincare map and spectrum of '
                          'the steps nearest these W')
-    an.add_argument('--transient', type=_positive_int('transient'), default=1000,
-                    help='mesh periods dropped per speed plateau (bags without markers)')
-    an.add_argument('--record', type=_positive_int('record'), default=200,
-                    help='mesh periods analyzed per speed plateau (bags without markers)')
+    _add_window_options(an, 'per speed plateau (bags without markers)')
     an.add_argument('--no-plots', action='store_true', help='tables and result file only')
 
     st = sub.add_parser('study', help="reproduce a study: 'paper' runs every dynamic study "
@@ -334,7 +336,14 @@ def cmd_stiffness(args):
 
     if args.stiffness_command == 'fit':
         path, records = fit_tables(args.tables, args.config, args.out, args.energy)
-        print(f"fitted: {', '.join(records)}")
+        for flank, record in records.items():
+            fits = json.loads(record.read_text())
+            for name in ('stiffness', 'transmission_error'):
+                if name in fits:
+                    f = fits[name]
+                    print(f"{flank} {name}: mean {f['mean']:.6g}, {f['harmonics']} of "
+                          f"{f['max_harmonics']} harmonics, {f['energy_fraction']:.4%} of "
+                          f"the AC energy, residual RMS {f['residual_rms']:.3g}")
     elif args.stiffness_command == 'estimate':
         if args.positions < 8 or args.slices < 1:
             raise ConfigError('--positions: at least 8; --slices: at least 1')

@@ -204,3 +204,30 @@ def test_cli_estimate_and_fit_write_loadable_gear_pairs(run_cli, tmp_path):
     (tmp_path / 'bad.csv').write_text('angle,lte\n0,1\n')
     r = run_cli('stiffness', 'fit', tmp_path / 'bad.csv', '--out', tmp_path / 'x')
     assert r.returncode == 2 and 'header line' in r.stderr and 'Traceback' not in r.stderr
+
+
+@pytest.mark.parametrize('change, fragment', [
+    ({'face_width': -0.01}, 'face_width: invalid value -0.01'),
+    ({'colour': 'red'}, 'colour: unknown key'),
+    ({'model': 'physical'}, "needs 'model: bevel_geometry'"),
+    ({'normal_pressure_angle': 60.0}, 'normal_pressure_angle: invalid value 60.0'),
+])
+def test_bad_geometry_files_name_the_problem(tmp_path, change, fragment):
+    from gear_dyn_ros.stiffness.geometry import validate_geometry
+    raw = dict(GEOMETRY, **change)
+    raw.pop('reverse')
+    with pytest.raises(ConfigError, match=fragment):
+        validate_geometry(raw)
+
+
+def test_missing_geometry_key_and_cli_exit_code(run_cli, tmp_path):
+    from gear_dyn_ros.stiffness.geometry import validate_geometry
+    raw = dict(GEOMETRY)
+    raw.pop('face_width')
+    with pytest.raises(ConfigError, match='face_width: missing; required'):
+        validate_geometry(raw)
+    bad = tmp_path / 'g.yaml'
+    bad.write_text('model: bevel_geometry\npinion: {teeth: 12}\n')
+    r = run_cli('stiffness', 'estimate', bad, '--out', tmp_path / 'o')
+    assert r.returncode == 2 and 'missing; required' in r.stderr
+    assert 'Traceback' not in r.stderr

@@ -217,11 +217,11 @@ def save_figure(draw, path, size=(9, 5)):
     return _save(fig, path)
 
 
-def fit_plot(ax, phase, values, fit, ylabel, title):
+def fit_plot(ax, phase, values, fit, ylabel, title, sample_label='table'):
     """Plot samples (dots) and their Fourier fit (line) over one or more mesh periods."""
     periods = np.asarray(phase) / (2 * np.pi)
     fine = np.linspace(periods.min(), periods.max(), 800)
-    ax.plot(periods, values, 'o', ms=3, color='black', label='table')
+    ax.plot(periods, values, 'o', ms=3, color='black', label=sample_label)
     ax.plot(fine, fit(fine * 2 * np.pi), color='tab:red', lw=1.2,
             label=f'Fourier fit, {fit.harmonics} harmonics')
     ax.set_xlabel('mesh phase (periods)')

@@ -22,17 +22,17 @@ from ..config import config_dirs, load_config, load_yaml
 from ..params import ConfigError
 
 
-def _plots(out, flank, phase, stiffness, k_fit, te, te_fit):
+def _plots(out, flank, phase, stiffness, k_fit, te, te_fit, label='table'):
     from ..analysis.plotting import fit_plot, save_figure
     paths = []
     if k_fit is not None:
         paths.append(save_figure(lambda ax: fit_plot(
             ax, phase, stiffness, k_fit, 'mesh stiffness K_m (N/m)',
-            f'Mesh stiffness, {flank} flank'), Path(out) / f'fit_{flank}_stiffness.png'))
+            f'Mesh stiffness, {flank} flank', label), Path(out) / f'fit_{flank}_stiffness.png'))
     if te_fit is not None:
         paths.append(save_figure(lambda ax: fit_plot(
             ax, phase, te, te_fit, 'transmission error e (m)',
-            f'Geometric transmission error, {flank} flank'),
+            f'Geometric transmission error, {flank} flank', label),
             Path(out) / f'fit_{flank}_transmission_error.png'))
     return paths
 
@@ -144,7 +144,7 @@ def estimate_from_geometry(geometry_path, base, out, positions=128, slices=400,
         np.savetxt(out / f'estimate_{flank}.csv', rows, delimiter=',',
                    header='phase_rad,stiffness_N_per_m,lte_m,ute_m,loaded_pairs',
                    comments='')
-        _plots(out, flank, est.phase, est.stiffness, k_fit, est.ute, te_fit)
+        _plots(out, flank, est.phase, est.stiffness, k_fit, est.ute, te_fit, 'estimate')
     (out / 'estimate.json').write_text(json.dumps(report, indent=2, default=float))
     path = write_gear_pair(out, base, flanks, f'stiffness estimated from {geometry_path}',
                            'Mesh stiffness and TE: potential-energy tooth pairs on the ISO '

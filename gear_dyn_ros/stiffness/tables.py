@@ -157,18 +157,20 @@ def read_table(path, cfg):
     return MeshTable(phase, stiffness, te, flank, periods, 2 * math.pi / step, force)
 
 
+def _scale(unit, table, what, path):
+    """Return the factor of ``unit`` in ``table``; ConfigError names what is allowed."""
+    if unit not in table:
+        raise ConfigError(f'{path}: {what} unit {unit!r}; allowed: ' + ', '.join(table))
+    return table[unit]
+
+
 def _phase(spec, values, z1, path):
     kind, _, unit = spec.partition(' ')
     unit = unit.strip()
     if kind == 'pinion_rotation':
-        if unit not in ANGLE_UNITS:
-            raise ConfigError(f'{path}: angle unit {unit!r}; allowed: rad, deg')
-        return values * ANGLE_UNITS[unit] * z1
+        return values * _scale(unit, ANGLE_UNITS, 'angle', path) * z1
     if kind == 'mesh_phase':
-        table = dict(ANGLE_UNITS, periods=2 * math.pi)
-        if unit not in table:
-            raise ConfigError(f'{path}: angle unit {unit!r}; allowed: rad, deg, periods')
-        return values * table[unit]
+        return values * _scale(unit, dict(ANGLE_UNITS, periods=2 * math.pi), 'angle', path)
     raise ConfigError(f'{path}: angle: invalid variable {kind!r}; allowed: pinion_rotation, '
                       'mesh_phase')
 
@@ -194,17 +196,13 @@ def _te_scale(spec, cfg, a, path):
     kind, _, unit = spec.partition(' ')
     unit = unit.strip()
     if kind == 'line_of_action':
-        if unit not in LENGTH_UNITS:
-            raise ConfigError(f'{path}: transmission_error unit {unit!r}; allowed: m, mm, um')
-        return LENGTH_UNITS[unit]
+        return _scale(unit, LENGTH_UNITS, 'transmission_error', path)
     if kind in ('gear_rotation', 'pinion_rotation'):
-        if unit not in ROTATION_UNITS:
-            raise ConfigError(f'{path}: transmission_error unit {unit!r}; allowed: '
-                              + ', '.join(ROTATION_UNITS))
+        factor = _scale(unit, ROTATION_UNITS, 'transmission_error', path)
         member = 'gear' if kind == 'gear_rotation' else 'pinion'
         # eq. (3): lambda = a (r_pitch-p phi - r_pitch-g theta); a rotation of either
         # member moves the contact by a * pitch radius per radian along the line of action.
-        return ROTATION_UNITS[unit] * a * cfg[member]['pitch_radius']
+        return factor * a * cfg[member]['pitch_radius']
     raise ConfigError(f'{path}: transmission_error: invalid reference {kind!r}; allowed: '
                       'gear_rotation, pinion_rotation, line_of_action')
 
