@@ -259,29 +259,36 @@ class SimNode(Node):
         out = self.sim.advance(duration)
         self.ticks += 1
         n = out.time.size
+        # Serialize the whole tick and record it before publishing anything: a signal can
+        # invalidate the context between two publishes, and the bag must hold every
+        # stream of a tick or none.
+        outgoing = []
         if n:
+            stamp_ns = int(round(out.time[0] * 1e9))
             for key in STREAM_KEYS:
-                raw = sample_stream_cdr(out.time, getattr(out, key))
-                self.pubs[key].publish(raw)
-                if self.recorder is not None:
-                    self.recorder.write_raw(self.topic_names[key], raw,
-                                            int(round(out.time[0] * 1e9)))
+                outgoing.append((self.pubs[key], self.topic_names[key],
+                                 sample_stream_cdr(out.time, getattr(out, key)), stamp_ns))
             js = JointState()
             js.header.stamp.sec, js.header.stamp.nanosec = stamp(out.time[-1])
             js.name = ['pinion', 'gear']
             js.position = list(out.angle)
             js.velocity = list(out.speed)
             js.effort = list(out.torque)
-            self.joint_pub.publish(js)
-            self.record('joint', js, out.time[-1])
+            outgoing.append((self.joint_pub, self.topic_names['joint'], serialize_message(js),
+                             int(round(out.time[-1] * 1e9))))
             counts = np.bincount(out.contact.astype(np.int64) + 1, minlength=3)
             self._window['counts'] += counts
         if self.clock_pub is not None and now - self._last_clock >= 0.01:
             self._last_clock = now
             clk = Clock()
             clk.clock.sec, clk.clock.nanosec = stamp(self.sim.clock)
-            self.clock_pub.publish(clk)
-            self.record('/clock', clk, self.sim.clock)
+            outgoing.append((self.clock_pub, '/clock', serialize_message(clk),
+                             int(round(self.sim.clock * 1e9))))
+        if self.recorder is not None:
+            for _, topic, raw, t_ns in outgoing:
+                self.recorder.write_raw(topic, raw, t_ns)
+        for pub, _, raw, _ in outgoing:
+            pub.publish(raw)
         busy = time.monotonic() - now
         if rtf > 0 and busy > self.params['timer_period']:
             self.overruns += 1
