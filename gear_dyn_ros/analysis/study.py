@@ -325,7 +325,10 @@ def write_report(out, findings, tables, timings, settings):
                   f'![time](fig24_{label}/time_history.png) '
                   f'![phase](fig24_{label}/phase_portrait.png) '
                   f'![poincare](fig24_{label}/poincare_map.png)', '']
-    lines += ['## Backlash (Figs. 25, 26)', '', '![backlash](backlash_amplitude.png)', '',
+    lines += ['## Backlash (Figs. 25, 26)', '',
+              'Each backlash has its own mesh stiffness (thinner teeth, re-estimated from the '
+              'geometry), so W is relative to its own omega_n; the DTE is in metres.', '',
+              '![backlash](backlash_amplitude.png)', '',
               '## Damping (Figs. 27, 28)', '', '![damping](damping_amplitude.png)', '',
               '![damping](damping_bifurcation.png)', '']
     path = Path(out) / 'report.md'
