@@ -111,6 +111,18 @@ class RealtimeSimulation:
         self._pending = True
 
     # -- model --------------------------------------------------------------------------
+    def apply_pending(self):
+        """
+        Apply staged torque/parameter changes now; returns whether the model changed.
+
+        (:meth:`advance` does this itself; a caller that records the model uses this to
+        know when to record it again.)
+        """
+        if not self._pending:
+            return False
+        self._build()
+        return True
+
     def flank_name(self):
         """Return the loaded flank for the current speed sign."""
         return 'reverse' if self.speed < 0 else 'forward'

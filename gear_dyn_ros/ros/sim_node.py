@@ -251,8 +251,7 @@ class SimNode(Node):
         if rtf > 0 and wall > MAX_TICK_S:
             self.overruns += 1
             duration = MAX_TICK_S * rtf
-        if self.sim._pending and self.recorder is not None:
-            self.sim.advance(0.0)
+        if self.recorder is not None and self.sim.apply_pending():
             self.recorder.write(self.topic_names['config'],
                                 {'data': json.dumps(self.sim.describe(), default=float)},
                                 int(round(self.sim.time * 1e9)))
