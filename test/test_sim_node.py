@@ -252,12 +252,18 @@ def test_sigint_closes_a_complete_bag_readable_by_mcap_and_rosbags(start_node, r
         assert n == times.size
 
 
-def test_sigterm_also_closes_the_bag(start_node, ros_client, tmp_path):
+def recording_node(start_node, ros_client, bag, clock_messages):
+    """Start a recording sim_node and wait for some /clock messages."""
     node, ex = ros_client
     streams = Streams(node)
-    bag = tmp_path / 'term.mcap'
     proc = start_node(f'record.path:={bag}')
-    assert spin_until(ex, lambda: len(streams.clock) > 20, timeout=60)
+    assert spin_until(ex, lambda: len(streams.clock) > clock_messages, timeout=60)
+    return proc, streams, ex
+
+
+def test_sigterm_also_closes_the_bag(start_node, ros_client, tmp_path):
+    bag = tmp_path / 'term.mcap'
+    proc, _, _ = recording_node(start_node, ros_client, bag, 20)
     assert proc.stop(signal.SIGTERM) == 0
     with open(bag, 'rb') as fh:
         summary = make_reader(fh).get_summary()
@@ -266,11 +272,8 @@ def test_sigterm_also_closes_the_bag(start_node, ros_client, tmp_path):
 
 
 def test_sigkill_leaves_a_bag_readable_up_to_the_last_flush(start_node, ros_client, tmp_path):
-    node, ex = ros_client
-    streams = Streams(node)
     bag = tmp_path / 'killed.mcap'
-    proc = start_node(f'record.path:={bag}')
-    assert spin_until(ex, lambda: len(streams.clock) > 5, timeout=60)
+    proc, streams, ex = recording_node(start_node, ros_client, bag, 5)
     spin_until(ex, lambda: False, timeout=3.0)
     sim_at_kill = streams.clock_s()
     assert proc.stop(signal.SIGKILL) == -signal.SIGKILL
