@@ -47,12 +47,6 @@ class Dimensionless:
     back_sin: tuple = ()
     mesh_damping: str = 'always'
 
-    def replace(self, **changes):
-        """Copy with some fields changed (e.g. ``damping_ratio``)."""
-        values = {k: getattr(self, k) for k in self.__dataclass_fields__}
-        values.update(changes)
-        return Dimensionless(**values)
-
     def harmonics(self):
         """Return the (6, n) harmonic matrix the kernels take (see engine.law)."""
         rows = (self.stiffness_cos, self.stiffness_sin, self.back_cos, self.back_sin,
@@ -74,10 +68,6 @@ class Dimensionless:
         p[P_DAMP_SEPARATION] = 2.0 * self.damping_ratio if self.mesh_damping == 'always' else 0.0
         p[P_BACK_MEAN] = self.back_mean
         return p
-
-    def stiffness(self, phase):
-        """Drive-side K_m bar at mesh phase ``phase`` (rad), eq. (14)."""
-        return 1.0 + _series(phase, self.stiffness_cos, self.stiffness_sin)
 
     def transmission_error(self, phase):
         """Return e bar at mesh phase ``phase`` (rad), eq. (4) / b."""

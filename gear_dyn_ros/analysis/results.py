@@ -37,11 +37,17 @@ def versions():
 
 
 def _write_csv(path, columns, rows):
+    """Write dict rows, in ``columns`` order."""
+    _write_rows(path, columns, ([row[c] for c in columns] for row in rows))
+
+
+def _write_rows(path, columns, rows):
+    """Write sequence rows under a header; floats as repr (exact round trip)."""
     with open(path, 'w', newline='') as fh:
         w = csv.writer(fh)
         w.writerow(columns)
         for row in rows:
-            w.writerow([_fmt(row[c]) for c in columns])
+            w.writerow([_fmt(v) for v in row])
 
 
 def _fmt(v):
@@ -167,14 +173,6 @@ def load_result(path):
                                  {c: data[f'{d}_{c}'] for c in STAT_COLUMNS},
                                  info['status'], info['message'], info['elapsed_s'])
     return results, meta
-
-
-def _write_rows(path, columns, rows):
-    with open(path, 'w', newline='') as fh:
-        w = csv.writer(fh)
-        w.writerow(columns)
-        for row in rows:
-            w.writerow([_fmt(v) for v in row])
 
 
 def save_single_run(out_dir, samples, poincare, metadata, period_max=32, period_tol=1e-6):
