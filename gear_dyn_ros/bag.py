@@ -24,18 +24,17 @@ from mcap_ros2._dynamic import serialize_dynamic
 import numpy as np
 
 SEPARATOR = '=' * 80
-QOS = {
-    'sensor': ('- history: 1\n  depth: 5\n  reliability: 2\n  durability: 2\n'
-               '  deadline:\n    sec: 9223372036\n    nsec: 854775807\n'
-               '  lifespan:\n    sec: 9223372036\n    nsec: 854775807\n  liveliness: 1\n'
-               '  liveliness_lease_duration:\n    sec: 9223372036\n    nsec: 854775807\n'
-               '  avoid_ros_namespace_conventions: false\n'),
-    'reliable': ('- history: 1\n  depth: 10\n  reliability: 1\n  durability: 2\n'
-                 '  deadline:\n    sec: 9223372036\n    nsec: 854775807\n'
-                 '  lifespan:\n    sec: 9223372036\n    nsec: 854775807\n  liveliness: 1\n'
-                 '  liveliness_lease_duration:\n    sec: 9223372036\n    nsec: 854775807\n'
-                 '  avoid_ros_namespace_conventions: false\n'),
-}
+
+
+def _qos_yaml(depth, reliability):
+    """offered_qos_profiles YAML of a keep-last, volatile profile (1 reliable, 2 best effort)."""
+    never = '\n    sec: 9223372036\n    nsec: 854775807\n'
+    return (f'- history: 1\n  depth: {depth}\n  reliability: {reliability}\n  durability: 2\n'
+            f'  deadline:{never}  lifespan:{never}  liveliness: 1\n'
+            f'  liveliness_lease_duration:{never}  avoid_ros_namespace_conventions: false\n')
+
+
+QOS = {'sensor': _qos_yaml(5, 2), 'reliable': _qos_yaml(10, 1)}
 BUILTIN = {'bool', 'byte', 'char', 'float32', 'float64', 'int8', 'uint8', 'int16', 'uint16',
            'int32', 'uint32', 'int64', 'uint64', 'string', 'wstring', 'time', 'duration'}
 

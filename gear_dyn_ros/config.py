@@ -199,8 +199,13 @@ def _flatten(cfg, prefix=''):
     return flat
 
 
-def _check_scalars(cfg, table, series_keys):
-    """Validate scalars against a spec table; returns the flat dict of validated values."""
+def check_scalars(cfg, table, series_keys=()):
+    """
+    Validate the scalars of a nested mapping against a spec table.
+
+    Keys under ``series_keys`` are skipped (checked elsewhere); ``model`` and the free
+    documentation keys are ignored; defaults fill what is missing.  Returns the flat dict.
+    """
     flat = _flatten({k: v for k, v in cfg.items() if k not in ('model',) + FREE_KEYS})
     out = {}
     for key, value in flat.items():
@@ -237,7 +242,7 @@ def validate_config(cfg, source='config'):
                           f'{type(cfg).__name__}')
     model = cfg.get('model')
     if model == 'physical':
-        out = _unflatten(_check_scalars(cfg, PHYSICAL, ('flanks',)))
+        out = _unflatten(check_scalars(cfg, PHYSICAL, ('flanks',)))
         flanks = cfg.get('flanks')
         if not isinstance(flanks, dict) or 'forward' not in flanks:
             raise ConfigError('flanks: missing or not a mapping; required: flanks.forward '
@@ -269,7 +274,7 @@ def validate_config(cfg, source='config'):
     elif model == 'dimensionless':
         series = ('stiffness', 'transmission_error', 'backside_stiffness.cos',
                   'backside_stiffness.sin')
-        out = _unflatten(_check_scalars(cfg, DIMENSIONLESS, series))
+        out = _unflatten(check_scalars(cfg, DIMENSIONLESS, series))
         out['stiffness'] = _series(cfg.get('stiffness', {}), 'stiffness', False)
         out['transmission_error'] = _series(cfg.get('transmission_error', {}),
                                             'transmission_error', False)

@@ -13,6 +13,7 @@ and the Method B mean mesh stiffness (c_gamma = 20 N/(mm um) on the effective fa
 from dataclasses import dataclass
 import math
 
+from ..config import check_scalars
 from ..params import ConfigError, ParamSpec
 
 GEOMETRY = {s.name: s for s in (
@@ -153,23 +154,4 @@ def validate_geometry(raw):
     """Check a geometry mapping (``model: bevel_geometry``); returns a flat dict."""
     if not isinstance(raw, dict) or raw.get('model') != 'bevel_geometry':
         raise ConfigError("model: a geometry file needs 'model: bevel_geometry'")
-    flat = {}
-
-    def walk(node, prefix=''):
-        for k, v in node.items():
-            if k in ('model', 'notes', 'reverse'):
-                continue
-            key = prefix + k
-            if isinstance(v, dict):
-                walk(v, key + '.')
-            elif key not in GEOMETRY:
-                raise ConfigError(f'{key}: unknown key; allowed: ' + ', '.join(GEOMETRY))
-            else:
-                flat[key] = GEOMETRY[key].validate(v)
-    walk(raw)
-    for key, spec in GEOMETRY.items():
-        if key not in flat:
-            if spec.default is None:
-                raise ConfigError(f'{key}: missing; required: {spec.allowed()}')
-            flat[key] = spec.default
-    return flat
+    return check_scalars(raw, GEOMETRY, ('reverse',))
