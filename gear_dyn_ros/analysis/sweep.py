@@ -20,6 +20,7 @@ import numpy as np
 from .summary import frequency_row, SUMMARY_STATS
 from ..engine.solver import GearSolver
 from ..params import ConfigError, SOLVER
+from ..schedule import ordered
 
 STAT_COLUMNS = SUMMARY_STATS + ('period',)
 DIRECTIONS = ('up', 'down')
@@ -90,12 +91,8 @@ def run_sweep(model, omegas, direction='up', settings=None, samples_per_mesh=32,
     keep_solver : also return the solver, at the end of the last frequency (to record
         more of the branch reached, e.g. a time history).
     """
-    if direction not in DIRECTIONS:
-        raise ConfigError(f'direction: invalid value {direction!r}; allowed: up, down')
+    omegas = ordered(omegas, direction)
     opts = solver_options(settings or {})
-    omegas = np.sort(np.asarray(omegas, dtype=float))
-    if direction == 'down':
-        omegas = omegas[::-1]
     n, rec = omegas.size, opts['record']
     poincare = np.full((n, rec, 2), np.nan)
     stats = {c: np.full(n, np.nan) for c in STAT_COLUMNS}
@@ -112,7 +109,7 @@ def run_sweep(model, omegas, direction='up', settings=None, samples_per_mesh=32,
             else:
                 solver.set_omega(float(w))
             solver.skip(opts['transient'])
-            samples = solver.record(rec, samples=True)[2]
+            samples = solver.step(n_mesh=rec)
         except (FloatingPointError, ConfigError) as exc:
             status, message = 'partial', f'stopped at omega = {w:.6g}: {exc}'
             break
