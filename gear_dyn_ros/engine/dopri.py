@@ -8,17 +8,17 @@ contact branch is cut at the crossing instant, found by Illinois iteration on th
 a DOPRI5 step, and integration restarts there in the new branch.
 """
 
-from numba import njit
 import numpy as np
 
 from .events import DOPRI5, locate
+from .jit import kernel
 from .law import (_boundary_between, _branch_across, _branch_coeffs, branch_of, fold_sample,
                   fourier, mesh_state, O_BRANCH, O_FORCE, O_LAM, O_RATE, O_TAU, P_W,
                   S_SWITCHES, S_T_DRIVE, X_BRANCH, X_INDEX, X_LAM, X_RATE, X_TAU)
 from .steps import dopri_step
 
 
-@njit(cache=True)
+@kernel
 def _advance(lam, rate, s, phase, length, h, p, harm, rtol, atol, acc, record):
     """Integrate exactly ``length`` in tau from ``phase``; returns state, branch, next h."""
     w = p[P_W]
@@ -63,7 +63,7 @@ def _advance(lam, rate, s, phase, length, h, p, harm, rtol, atol, acc, record):
     return lam, rate, s, h
 
 
-@njit(cache=True)
+@kernel
 def run_samples(x, n_samples, samples_per_mesh, phase0, p, harm, rtol, atol, h0,
                 out, poincare, acc, record):
     """

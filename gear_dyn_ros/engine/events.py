@@ -7,8 +7,7 @@ the state after ONE step of size theta of the integrator in use (RK4 or DOPRI5):
 sub-step up to the crossing is itself an ordinary step of that method in one smooth branch.
 """
 
-from numba import njit
-
+from .jit import kernel
 from .law import fourier, illinois_point, illinois_start, illinois_update, P_W
 from .steps import dopri_step, rk4_free
 
@@ -16,7 +15,7 @@ RK4 = 0
 DOPRI5 = 1
 
 
-@njit(cache=True)
+@kernel
 def gap(method, lam, rate, phase, theta, s, boundary, p, harm):
     """Return u - boundary after one step theta in branch s, and the state there."""
     if method == RK4:
@@ -27,7 +26,7 @@ def gap(method, lam, rate, phase, theta, s, boundary, p, harm):
     return nl - te - boundary, nl, nr
 
 
-@njit(cache=True)
+@kernel
 def locate(method, lam, rate, phase, width, s, boundary, g_end, guess, p, harm):
     """
     Instant theta in [0, width] where the solution of branch s reaches ``boundary``.

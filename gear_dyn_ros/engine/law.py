@@ -18,8 +18,9 @@ Harmonic matrix ``harm`` (6 x n): rows stiffness cos/sin (drive side, relative t
 backside stiffness cos/sin, transmission error cos/sin (units of b), harmonic j = column+1.
 """
 
-from numba import njit
 import numpy as np
+
+from .jit import kernel
 
 P_W = 0
 P_LOAD = 1
@@ -57,7 +58,7 @@ O_FORCE = 4
 O_SIZE = 5
 
 
-@njit(cache=True)
+@kernel
 def branch_of(u):
     """
     Contact branch of the relative displacement u = lam - e (eq. 13).
@@ -71,7 +72,7 @@ def branch_of(u):
     return 0
 
 
-@njit(cache=True)
+@kernel
 def acceleration(lam, rate, s, stiffness, te, te_rate, load, damping):
     """
     Right-hand side lam'' of eq. (12) in branch ``s``; the backlash law is written only here.
@@ -83,7 +84,7 @@ def acceleration(lam, rate, s, stiffness, te, te_rate, load, damping):
     return load - stiffness * restoring - damping * (rate - te_rate)
 
 
-@njit(cache=True)
+@kernel
 def fourier(phase, cos_c, sin_c):
     """
     Value and phase-derivative of sum_j cos_c[j-1] cos(j phase) + sin_c[j-1] sin(j phase).
@@ -104,7 +105,7 @@ def fourier(phase, cos_c, sin_c):
     return value, deriv
 
 
-@njit(cache=True)
+@kernel
 def mesh_state(phase, p, harm):
     """K_drive, K_back, e and de/dtau at mesh phase ``phase`` (rad)."""
     kd, _ = fourier(phase, harm[0], harm[1])
@@ -113,7 +114,7 @@ def mesh_state(phase, p, harm):
     return 1.0 + kd, p[P_BACK_MEAN] + kb, te, p[P_W] * dte
 
 
-@njit(cache=True)
+@kernel
 def _branch_coeffs(s, kd, kb, p):
     """Stiffness and damping coefficient that apply in branch ``s``."""
     if s == 1:
@@ -123,7 +124,7 @@ def _branch_coeffs(s, kd, kb, p):
     return 0.0, p[P_DAMP_SEPARATION]
 
 
-@njit(cache=True)
+@kernel
 def _boundary_between(s_from, s_to):
     """Return the boundary u = +-1 crossed first when leaving s_from towards s_to."""
     if s_from == 1 or (s_from == 0 and s_to == 1):
@@ -131,7 +132,7 @@ def _boundary_between(s_from, s_to):
     return -1.0
 
 
-@njit(cache=True)
+@kernel
 def _branch_across(s_from, boundary):
     """Branch entered when branch s_from is left through ``boundary``."""
     if boundary > 0.0:
@@ -139,7 +140,7 @@ def _branch_across(s_from, boundary):
     return 0 if s_from == -1 else -1
 
 
-@njit(cache=True)
+@kernel
 def illinois_start(u0, boundary, g_end):
     """
     Left bracket value g(0) = u0 - boundary for the crossing search.
@@ -152,7 +153,7 @@ def illinois_start(u0, boundary, g_end):
     return fa
 
 
-@njit(cache=True)
+@kernel
 def illinois_point(a, fa, b, fb):
     """Next trial point of the Illinois (modified regula falsi) iteration."""
     c = b - fb * (b - a) / (fb - fa)
@@ -161,7 +162,7 @@ def illinois_point(a, fa, b, fb):
     return c
 
 
-@njit(cache=True)
+@kernel
 def illinois_update(a, fa, b, fb, side, c, fc):
     """
     Shrink the bracket [a, b] with the trial point (c, fc).
@@ -178,7 +179,7 @@ def illinois_update(a, fa, b, fb, side, c, fc):
     return c, fc, b, fb, 1, True
 
 
-@njit(cache=True)
+@kernel
 def fold_sample(acc, lam):
     """Add one DTE sample to the min/max/sum/sum-of-squares statistics."""
     if lam < acc[S_MIN]:

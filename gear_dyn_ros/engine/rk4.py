@@ -10,10 +10,10 @@ to round-off by :func:`gear_dyn_ros.engine.events.locate`.  Each sub-step
 integrates one smooth branch, which keeps the method fourth order through impacts.
 """
 
-from numba import njit
 import numpy as np
 
 from .events import locate, RK4
+from .jit import kernel
 from .law import (_boundary_between, _branch_across, _branch_coeffs, branch_of, fold_sample,
                   fourier, mesh_state, O_BRANCH, O_FORCE, O_LAM, O_RATE, O_TAU, P_LOAD, P_W,
                   S_MAX, S_MIN, S_SWITCHES, S_T_DRIVE, X_BRANCH, X_INDEX, X_LAM, X_RATE,
@@ -23,7 +23,7 @@ from .steps import rk4_core, rk4_free
 MAX_SWITCHES_PER_STEP = 8
 
 
-@njit(cache=True)
+@kernel
 def build_step_maps(n_steps, substeps, phase0, p, harm):
     """
     Tabulate one mesh period of fixed RK4 steps as affine maps.
@@ -77,7 +77,7 @@ def build_step_maps(n_steps, substeps, phase0, p, harm):
     return maps, grid
 
 
-@njit(cache=True)
+@kernel
 def hermite_root(u0, m0, u1, m1, level):
     """
     Root x in [0, 1] where a cubic Hermite interpolant crosses ``level``.
@@ -102,7 +102,7 @@ def hermite_root(u0, m0, u1, m1, level):
     return min(max(x, 1e-12), 1.0 - 1e-12)
 
 
-@njit(cache=True)
+@kernel
 def _crossing_step(lam, rate, end_lam, end_rate, phase, dt, s, s_end, e0, de0, e1, de1, p,
                    harm, acc, record):
     """
@@ -148,7 +148,7 @@ def _crossing_step(lam, rate, end_lam, end_rate, phase, dt, s, s_end, e0, de0, e
     return lam, rate, s
 
 
-@njit(cache=True)
+@kernel
 def _crossing_macro(lam, rate, phase, h, substeps, s, p, harm, acc, record):
     """
     Integrate a macro step that may change branch as its ``substeps`` RK4 steps.
@@ -175,7 +175,7 @@ def _crossing_macro(lam, rate, phase, h, substeps, s, p, harm, acc, record):
     return lam, rate, s
 
 
-@njit(cache=True)
+@kernel
 def hermite_extremum(u0, m0, u1, m1):
     """
     Interior extremum of the cubic Hermite interpolant on x in [0, 1].
@@ -204,7 +204,7 @@ def hermite_extremum(u0, m0, u1, m1):
             + (x3 - x2) * m1)
 
 
-@njit(cache=True)
+@kernel
 def grazes(s, u0, m0, u1, m1):
     """
     Whether u leaves branch s and returns within one step.
@@ -222,7 +222,7 @@ def grazes(s, u0, m0, u1, m1):
     return v > 1.0 or v < -1.0
 
 
-@njit(cache=True)
+@kernel
 def _extremum(acc, l0, r0, l1, r1, dt):
     """Fold the extremum of the cubic Hermite interpolant over one step into min/max."""
     v = hermite_extremum(l0, dt * r0, l1, dt * r1)
@@ -234,7 +234,7 @@ def _extremum(acc, l0, r0, l1, r1, dt):
         acc[S_MAX] = v
 
 
-@njit(cache=True)
+@kernel
 def run_steps(x, n_steps, maps, grid, substeps, p, harm, phase0, stride, out, poincare, acc,
               record):
     """

@@ -5,8 +5,7 @@ Classical RK4 and Dormand-Prince 5(4), shared by the fixed-step and the adaptive
 crossing search (:mod:`gear_dyn_ros.engine.events`).
 """
 
-from numba import njit
-
+from .jit import kernel
 from .law import _branch_coeffs, acceleration, mesh_state, P_LOAD, P_W
 
 A21 = 1.0 / 5.0
@@ -22,7 +21,7 @@ E5, E6, E7 = -17253.0 / 339200.0, 22.0 / 525.0, -1.0 / 40.0
 C2, C3, C4, C5 = 0.2, 0.3, 0.8, 8.0 / 9.0
 
 
-@njit(cache=True)
+@kernel
 def rk4_core(lam, rate, dt, s, load, damping, k0, e0, de0, k1, e1, de1, k2, e2, de2):
     """
     Take one classical RK4 step in branch ``s``.
@@ -44,7 +43,7 @@ def rk4_core(lam, rate, dt, s, load, damping, k0, e0, de0, k1, e1, de1, k2, e2, 
     return new_lam, new_rate
 
 
-@njit(cache=True)
+@kernel
 def rk4_free(lam, rate, phase, dt, s, p, harm):
     """RK4 step of size ``dt`` from mesh phase ``phase``, coefficients evaluated exactly."""
     w = p[P_W]
@@ -58,14 +57,14 @@ def rk4_free(lam, rate, phase, dt, s, p, harm):
                     k0, e0, de0, k1, e1, de1, k2, e2, de2)
 
 
-@njit(cache=True)
+@kernel
 def _rhs(phase, lam, rate, s, p, harm):
     kd, kb, te, dte = mesh_state(phase, p, harm)
     stiff, damping = _branch_coeffs(s, kd, kb, p)
     return rate, acceleration(lam, rate, s, stiff, te, dte, p[P_LOAD], damping)
 
 
-@njit(cache=True)
+@kernel
 def dopri_step(lam, rate, phase, h, s, p, harm):
     """One Dormand-Prince step in branch s: 5th-order state and the 4th-order error."""
     w = p[P_W]
