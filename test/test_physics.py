@@ -4,11 +4,12 @@ import math
 
 import numpy as np
 import pytest
+from scipy.integrate import solve_ivp
+from scipy.optimize import brentq
 
 from gear_dyn_ros.engine import GearSolver, steps_per_mesh
 from gear_dyn_ros.engine.law import _branch_coeffs, acceleration, branch_of, mesh_state
 from gear_dyn_ros.engine.law import P_LOAD
-from gear_dyn_ros.engine.reference import poincare_points
 from gear_dyn_ros.model import Dimensionless
 
 
@@ -27,11 +28,125 @@ def test_static_equilibrium_is_one_plus_load():
     assert solver.contact == 1
 
 
-def test_starting_at_equilibrium_stays_there():
-    model = Dimensionless(damping_ratio=0.0, load=0.1)
-    solver = GearSolver(model, 1.3)
-    samples = solver.step(n_mesh=50)
-    assert np.max(np.abs(samples.dte - 1.1)) < 1e-13
+@pytest.mark.parametrize('load', [0.3, -0.3])
+def test_slow_mesh_follows_the_quasi_static_deflection_on_either_flank(load):
+    """
+    At W << 1 the response is quasi-static: u - s = T / K_s(phi) + O(zeta W).
+
+    With the first-order damping correction -2 zeta W d/dphi(T / K_s) / K_s the remainder
+    is O(W^2).  Stiffness and TE have cos and sin terms; the backside (T < 0) has its own
+    stiffness series, so a sign or series error on either flank shows at O(1).
+    """
+    omega, zeta = 0.02, 0.2
+    model = Dimensionless(damping_ratio=zeta, load=load, stiffness_cos=(0.2, 0.05),
+                          stiffness_sin=(-0.1,), te_cos=(0.03,), te_sin=(0.02,),
+                          back_mean=1.3, back_cos=(-0.15,), back_sin=(0.1,))
+    s = 1 if load > 0 else -1
+    solver = GearSolver(model, omega, samples_per_mesh=64, y0=(s + 1.0 + load, 0.0))
+    solver.skip(1)
+    samples = solver.step(n_mesh=1)
+    assert np.all(samples.contact == s)
+    phi = omega * samples.tau
+    if s == 1:
+        k = 1 + series(model.stiffness_cos, model.stiffness_sin, phi)
+        dk = series_slope(model.stiffness_cos, model.stiffness_sin, phi)
+    else:
+        k = 1.3 + series(model.back_cos, model.back_sin, phi)
+        dk = series_slope(model.back_cos, model.back_sin, phi)
+    e = series(model.te_cos, model.te_sin, phi)
+    deflection = load / k + 2 * zeta * omega * load * dk / k ** 3
+    assert np.max(np.abs(samples.dte - e - s - deflection)) < 3 * omega ** 2
+
+
+def series(cos_c, sin_c, phi):
+    """Return sum a_j cos(j phi) + b_j sin(j phi), written out term by term."""
+    return (sum(a * np.cos(j * phi) for j, a in enumerate(cos_c, 1))
+            + sum(b * np.sin(j * phi) for j, b in enumerate(sin_c, 1)))
+
+
+def series_slope(cos_c, sin_c, phi):
+    """Return d/dphi of :func:`series`."""
+    return (sum(-j * a * np.sin(j * phi) for j, a in enumerate(cos_c, 1))
+            + sum(j * b * np.cos(j * phi) for j, b in enumerate(sin_c, 1)))
+
+
+def test_kernel_fourier_series_equal_the_models_series_cos_and_sin():
+    rng = np.random.default_rng(7)
+    cos_k, sin_k, cos_b, sin_b, cos_e, sin_e = (tuple(rng.normal(0, 0.1, 5)) for _ in range(6))
+    model = Dimensionless(damping_ratio=0.05, load=0.1, stiffness_cos=cos_k,
+                          stiffness_sin=sin_k, te_cos=cos_e, te_sin=sin_e, back_mean=0.9,
+                          back_cos=cos_b, back_sin=sin_b)
+    omega = 1.7
+    p, harm = model.kernel_params(omega), model.harmonics()
+    for phase in np.linspace(-7.0, 7.0, 57):
+        kd, kb, te, dte = mesh_state(phase, p, harm)
+        assert kd == pytest.approx(1 + series(cos_k, sin_k, phase), abs=1e-14)
+        assert kb == pytest.approx(0.9 + series(cos_b, sin_b, phase), abs=1e-14)
+        assert te == pytest.approx(series(cos_e, sin_e, phase), abs=1e-14)
+        assert dte == pytest.approx(omega * series_slope(cos_e, sin_e, phase), abs=1e-13)
+        assert model.transmission_error(phase) == pytest.approx(te, abs=1e-14)
+
+
+def test_contact_state_at_exactly_one_is_separation():
+    """Eq. (13): |u| <= 1 is the dead zone, so u = +-1 exactly is not in contact."""
+    assert (branch_of(1.0), branch_of(-1.0)) == (0, 0)
+    assert (branch_of(np.nextafter(1.0, 2.0)), branch_of(np.nextafter(-1.0, -2.0))) == (1, -1)
+    unloaded = GearSolver(Dimensionless(damping_ratio=0.05, load=0.0), 1.0)
+    assert unloaded.y[0] == 1.0 and unloaded.contact == 0
+    # No load, no TE: the teeth rest at the edge of the dead zone and stay out of contact.
+    samples = unloaded.step(n_mesh=3)
+    assert np.all(samples.contact == 0) and np.all(samples.dte == 1.0)
+
+
+@pytest.mark.parametrize('back_mean', [1.0, 1.5])
+def test_backside_equilibrium_is_minus_one_plus_load_over_stiffness(back_mean):
+    model = Dimensionless(damping_ratio=0.1, load=-0.3, back_mean=back_mean)
+    solver = GearSolver(model, 0.7, y0=(-2.0, 0.4))
+    solver.skip(400)
+    lam, rate = solver.y
+    assert lam == pytest.approx(-1.0 - 0.3 / back_mean, abs=1e-10)
+    assert rate == pytest.approx(0.0, abs=1e-10)
+    assert solver.contact == -1
+
+
+def test_free_oscillation_about_the_backside_edge():
+    """Undamped, constant backside stiffness k_b: lam = -1 + T/k_b + A cos(sqrt(k_b) tau)."""
+    kb, load, amp = 1.5, -0.5, 0.2
+    centre = -1.0 + load / kb
+    model = Dimensionless(damping_ratio=0.0, load=load, back_mean=kb)
+    solver = GearSolver(model, 0.9, samples_per_mesh=64, y0=(centre + amp, 0.0))
+    samples = solver.step(n_mesh=20)
+    assert np.all(samples.contact == -1)
+    w = math.sqrt(kb)
+    assert np.max(np.abs(samples.dte - centre - amp * np.cos(w * samples.tau))) < 1e-8
+    assert np.max(np.abs(samples.dte_rate + amp * w * np.sin(w * samples.tau))) < 1e-8
+    # Mesh force F = T - lam'' = k_b (lam + 1): the backside pushes with negative force.
+    assert np.max(np.abs(samples.force - kb * (samples.dte + 1.0))) < 1e-13
+    assert np.max(np.abs(samples.force - (load + amp * kb * np.cos(w * samples.tau)))) < 1e-8
+
+
+@pytest.mark.parametrize('mesh_damping', ['always', 'contact'])
+def test_free_flight_across_the_backlash(mesh_damping):
+    """In separation lam'' = T - c lam' (c = 2 zeta, or 0 with mesh_damping contact)."""
+    zeta, load, lam0, v0 = 0.05, 0.001, 0.0, 0.15
+    model = Dimensionless(damping_ratio=zeta, load=load, mesh_damping=mesh_damping)
+    solver = GearSolver(model, 0.5, samples_per_mesh=256, y0=(lam0, v0))
+    samples = solver.step(n_mesh=2)
+    first_contact = np.argmax(samples.contact != 0)
+    assert first_contact > 50 and samples.contact[first_contact] == 1
+    tau = samples.tau[:first_contact]
+    if mesh_damping == 'always':
+        c = 2 * zeta
+        lam = lam0 + load / c * tau + (v0 - load / c) * (1 - np.exp(-c * tau)) / c
+        rate = load / c + (v0 - load / c) * np.exp(-c * tau)
+        force = c * rate
+    else:
+        lam = lam0 + v0 * tau + 0.5 * load * tau ** 2
+        rate = v0 + load * tau
+        force = np.zeros_like(tau)
+    assert np.max(np.abs(samples.dte[:first_contact] - lam)) < 1e-12
+    assert np.max(np.abs(samples.dte_rate[:first_contact] - rate)) < 1e-12
+    assert np.max(np.abs(samples.force[:first_contact] - force)) < 1e-12
 
 
 def linear_amplitude(e1, omega, zeta):
@@ -71,20 +186,47 @@ def test_contact_is_first_lost_where_linear_amplitude_reaches_load():
     assert fractions[1.005] > 0.0
 
 
-@pytest.mark.parametrize('ratio, unstable', [(0.6, False), (1.6, True)])
-def test_damped_mathieu_principal_resonance_needs_k1_above_4_zeta(ratio, unstable):
-    zeta = 0.01
-    model = Dimensionless(damping_ratio=zeta, load=0.5, stiffness_cos=(ratio * 4 * zeta,))
-    solver = GearSolver(model, 2.0, y0=(1.5 + 1e-3, 0.0))
-    solver.skip(2000)
-    points, stats, _ = solver.record(50)
-    if unstable:
-        assert stats.frac_separation > 0.0
-        assert stats.dte_max - stats.dte_min > 0.5
-    else:
+def mathieu_multiplier(zeta, a1, omega):
+    """Largest |Floquet multiplier| of x'' + 2 zeta x' + (1 + a1 cos(W tau)) x = 0 (scipy)."""
+    period = 2 * math.pi / omega
+
+    def rhs(tau, y):
+        return [y[1], -2 * zeta * y[1] - (1 + a1 * math.cos(omega * tau)) * y[0]]
+    cols = [solve_ivp(rhs, (0, period), y0, method='DOP853', rtol=1e-12, atol=1e-14).y[:, -1]
+            for y0 in ([1.0, 0.0], [0.0, 1.0])]
+    return np.max(np.abs(np.linalg.eigvals(np.column_stack(cols))))
+
+
+def engine_multiplier(zeta, a1, omega):
+    """Growth per mesh period of the difference of two in-contact solutions (engine)."""
+    model = Dimensionless(damping_ratio=zeta, load=0.5, stiffness_cos=(a1,))
+    runs = []
+    for lam0 in (1.5, 1.5 + 1e-3):
+        solver = GearSolver(model, omega, y0=(lam0, 0.0))
+        points, stats, _ = solver.record(500)
         assert stats.frac_drive == 1.0
-        assert stats.dte_max - stats.dte_min < 0.05
-        assert np.ptp(points[:, 0]) < 1e-8
+        runs.append(points)
+    d = np.linalg.norm(runs[1] - runs[0], axis=1)
+    return (d[-1] / d[99]) ** (1 / 400)
+
+
+def test_damped_mathieu_principal_resonance_threshold_and_growth():
+    """
+    Damped Mathieu at W = 2: the engine's growth equals the Floquet multiplier.
+
+    The parametric threshold is a1* ~ 4 zeta (computed here with scipy); 3 % off a1*
+    flips stability, so a 5 % error in damping or stiffness cannot pass.
+    """
+    zeta, omega = 0.01, 2.0
+    threshold = brentq(lambda a1: mathieu_multiplier(zeta, a1, omega) - 1.0, 0.02, 0.08,
+                       xtol=1e-10)
+    assert threshold == pytest.approx(4 * zeta, rel=0.01)
+    for factor in (0.97, 1.03):
+        a1 = factor * threshold
+        mu = engine_multiplier(zeta, a1, omega)
+        assert math.log(mu) == pytest.approx(math.log(mathieu_multiplier(zeta, a1, omega)),
+                                             abs=2e-5)
+        assert (mu > 1.0) == (factor > 1.0)
 
 
 def energy(lam, rate, load):
@@ -159,37 +301,12 @@ def test_convergence_order_is_four_with_event_location_and_two_without():
     assert without[2] > 100 * with_events[2]
 
 
-CASES = {
-    'no contact loss': (SEPARATING, 3.0, 'drive'),
-    'single-sided impact': (SEPARATING, 1.0, 'separation'),
-    'double-sided impact': (Dimensionless(damping_ratio=0.05, load=0.05,
-                                          stiffness_cos=(-0.1,), te_cos=(0.4,)), 0.6,
-                            'backside'),
-}
-
-
-@pytest.mark.parametrize('name', list(CASES))
-def test_poincare_points_agree_with_solve_ivp_dop853(name):
-    model, omega, regime = CASES[name]
-    ref, _ = poincare_points(model, omega, 10, method='DOP853', rtol=1e-12, atol=1e-12,
-                             skip=300)
-    solver = GearSolver(model, omega, steps_per_natural_period=512)
-    solver.skip(300)
-    points, stats, _ = solver.record(10)
-    if regime == 'drive':
-        assert stats.frac_drive == 1.0
-    elif regime == 'separation':
-        assert stats.frac_separation > 0 and stats.frac_backside == 0
-    else:
-        assert stats.frac_backside > 0
-    assert np.max(np.abs(points - ref)) < 1e-7
-    dopri = GearSolver(model, omega, method='dopri5', rtol=1e-12, atol=1e-13)
-    dopri.skip(300)
-    assert np.max(np.abs(dopri.record(10)[0] - ref)) < 1e-7
+DOUBLE_SIDED = Dimensionless(damping_ratio=0.05, load=0.05, stiffness_cos=(-0.1,),
+                             te_cos=(0.4,))
 
 
 def test_contact_state_of_every_sample_follows_eq_13():
-    solver = GearSolver(CASES['double-sided impact'][0], 0.6, samples_per_mesh=64)
+    solver = GearSolver(DOUBLE_SIDED, 0.6, samples_per_mesh=64)
     solver.skip(100)
     _, _, samples = solver.record(20, samples=True)
     u = relative_displacement(samples, solver.model)
