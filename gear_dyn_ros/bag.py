@@ -11,6 +11,7 @@ mcap_ros2 (rclpy's serializer pads some messages, which strict readers reject).
 seconds of wall time, so a killed process loses at most about that much.
 """
 
+import array
 import json
 import os
 from pathlib import Path
@@ -126,16 +127,34 @@ def sample_stream_cdr(times, values):
 
     ``data = [t0, v0, t1, v1, ...]`` with layout dims ``[{sample, n, 2n}, {t_value, 2, 2}]``
     and data_offset 0, little endian, zero padding (what ``serialize_message`` gives but
-    for the padding bytes, which it leaves uninitialized).
+    for the padding bytes, which it leaves uninitialized, and its trailing bytes after an
+    empty array).
     """
     n = len(times)
     body = (struct.pack('<I', 2) + _SAMPLE + struct.pack('<II', n, 2 * n) + _T_VALUE
             + struct.pack('<II', 0, 2 * n))
-    body += b'\x00' * (-len(body) % 8)
+    if n:
+        body += b'\x00' * (-len(body) % 8)
     inter = np.empty(2 * n)
     inter[0::2] = times
     inter[1::2] = values
     return b'\x00\x01\x00\x00' + body + inter.astype('<f8').tobytes()
+
+
+def message_fields(msg):
+    """
+    Plain-data form (nested dicts and lists) of an rclpy message, for :meth:`BagWriter.write`.
+
+    Recording a received message through the exact encoder rather than rclpy's
+    ``serialize_message`` keeps rclpy's trailing and uninitialized padding bytes out of
+    the bag (strict CDR readers reject the former).
+    """
+    if hasattr(msg, 'get_fields_and_field_types'):
+        return {name: message_fields(getattr(msg, name))
+                for name in msg.get_fields_and_field_types()}
+    if isinstance(msg, (list, tuple, array.array, np.ndarray)):
+        return [message_fields(v) for v in msg]
+    return msg
 
 
 class BagWriter:

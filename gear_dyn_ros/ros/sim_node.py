@@ -24,7 +24,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import SetBool, Trigger
 
-from ..bag import BagWriter, sample_stream_cdr
+from ..bag import BagWriter, message_fields, sample_stream_cdr
 from ..config import load_config
 from ..params import ConfigError, NODE
 from ..realtime import RealtimeSimulation
@@ -155,8 +155,8 @@ class SimNode(Node):
 
     def record(self, key, msg, t):
         if self.recorder is not None:
-            self.recorder.write_raw(self.topic_names.get(key, key), serialize_message(msg),
-                                    int(round(t * 1e9)))
+            self.recorder.write(self.topic_names.get(key, key), message_fields(msg),
+                                int(round(t * 1e9)))
 
     # -- inputs -------------------------------------------------------------------------
     def warn_throttled(self, text):
@@ -266,7 +266,8 @@ class SimNode(Node):
             stamp_ns = int(round(out.time[0] * 1e9))
             for key in STREAM_KEYS:
                 outgoing.append((self.pubs[key], self.topic_names[key],
-                                 sample_stream_cdr(out.time, getattr(out, key)), stamp_ns))
+                                 sample_stream_cdr(out.time, getattr(out, key)), stamp_ns,
+                                 None))
             js = JointState()
             js.header.stamp.sec, js.header.stamp.nanosec = stamp(out.time[-1])
             js.name = ['pinion', 'gear']
@@ -274,7 +275,7 @@ class SimNode(Node):
             js.velocity = list(out.speed)
             js.effort = list(out.torque)
             outgoing.append((self.joint_pub, self.topic_names['joint'], serialize_message(js),
-                             int(round(out.time[-1] * 1e9))))
+                             int(round(out.time[-1] * 1e9)), js))
             counts = np.bincount(out.contact.astype(np.int64) + 1, minlength=3)
             self._window['counts'] += counts
         if self.clock_pub is not None and now - self._last_clock >= 0.01:
@@ -282,11 +283,16 @@ class SimNode(Node):
             clk = Clock()
             clk.clock.sec, clk.clock.nanosec = stamp(self.sim.clock)
             outgoing.append((self.clock_pub, '/clock', serialize_message(clk),
-                             int(round(self.sim.clock * 1e9))))
+                             int(round(self.sim.clock * 1e9)), clk))
         if self.recorder is not None:
-            for _, topic, raw, t_ns in outgoing:
-                self.recorder.write_raw(topic, raw, t_ns)
-        for pub, _, raw, _ in outgoing:
+            # Exact CDR in the bag: the streams' bytes as they are, rclpy messages through
+            # the bag's encoder (serialize_message leaves padding bytes uninitialized).
+            for _, topic, raw, t_ns, msg in outgoing:
+                if msg is None:
+                    self.recorder.write_raw(topic, raw, t_ns)
+                else:
+                    self.recorder.write(topic, message_fields(msg), t_ns)
+        for pub, _, raw, _, _ in outgoing:
             pub.publish(raw)
         busy = time.monotonic() - now
         if rtf > 0 and busy > self.params['timer_period']:
