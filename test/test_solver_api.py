@@ -59,7 +59,13 @@ def test_record_returns_one_poincare_point_per_mesh_period():
     points, stats, samples = solver.record(12, samples=True)
     assert points.shape == (12, 2)
     assert np.allclose(points[:, 0], samples.dte[31::32])
-    assert stats.frac_drive + stats.frac_separation + stats.frac_backside == pytest.approx(1)
+    # Time fractions against the share of samples in each state: they differ by at most
+    # one sample interval per switch (exact fractions: test_reference.py).
+    assert stats.frac_separation > 0.1 and stats.switches > 0
+    for state, frac in ((1, stats.frac_drive), (0, stats.frac_separation),
+                        (-1, stats.frac_backside)):
+        share = np.mean(samples.contact == state)
+        assert abs(share - frac) <= stats.switches / samples.contact.size
     assert stats.dte_min <= samples.dte.min() and stats.dte_max >= samples.dte.max()
 
 

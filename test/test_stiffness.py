@@ -161,14 +161,16 @@ def test_conjugate_tooth_pair_stiffness_against_iso6336(z1, z2):
     assert 0.75 * cth <= k <= 1.05 * cth
 
 
-def test_estimate_balances_the_force_and_matches_iso10300_in_the_conjugate_limit():
-    g = _flank_geometry(GEOMETRY, 'forward')
+@pytest.mark.parametrize('flank', ['forward', 'reverse'])
+def test_estimate_balances_the_force_and_matches_iso10300_in_the_conjugate_limit(flank):
+    g = _flank_geometry(GEOMETRY, flank)
     conj = dict(g, **{'ease_off.profile_crowning': 0.0, 'ease_off.lengthwise_crowning': 0.0})
     est = estimate_mesh(conj)
     assert est.force_residual < 1e-12
     assert np.ptp(est.ute) == 0.0
     iso = est.virtual.iso_mesh_stiffness()
-    assert est.stiffness.mean() == pytest.approx(iso, rel=0.15)
+    # The README claims the mean within 6 % of ISO 10300 Method B.
+    assert est.stiffness.mean() == pytest.approx(iso, rel=0.06)
     eased = estimate_mesh(g)
     assert eased.force_residual < 1e-12
     assert np.ptp(eased.ute) > 1e-6

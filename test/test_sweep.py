@@ -117,7 +117,13 @@ def test_result_file_round_trip_and_tables(tmp_path):
         header = next(csv.reader(fh))
     assert header == ['direction', 'kind', 'start_omega', 'start_dte_min', 'start_dte_max',
                       'end_omega', 'end_dte_min', 'end_dte_max']
-    json.loads((tmp_path / 'result.json').read_text())
+    meta = json.loads((tmp_path / 'result.json').read_text())
+    assert meta['format'] == 'gear_dyn_ros.sweep/1' or meta['format'].startswith('gear_dyn')
+    assert meta['arrays'] == 'result.npz'
+    assert meta['model'] == SOFTENING.as_dict()
+    for d in ('up', 'down'):
+        assert meta['directions'][d]['status'] == res[d].status
+        assert meta['directions'][d]['n_omega'] == len(omegas)
 
 
 def test_bad_omega_ranges():

@@ -1,6 +1,5 @@
 """sweep_commander against a live sim_node, and the two roads to one sweep result."""
 
-import json
 import signal
 import subprocess
 import time
@@ -113,4 +112,6 @@ def test_markers_are_json_with_the_step_windows(ros_prefix, start_node, tmp_path
     period = 60.0 / (12 * abs(step['rpm']))
     assert step['t_record'] - step['t_start'] == pytest.approx(10 * period)
     assert step['t_end'] - step['t_record'] == pytest.approx(5 * period)
-    json.dumps(step)
+    assert step['direction'] == 'down' and step['omega'] == pytest.approx(0.5)
+    assert (step['index'], step['transient'], step['record']) == (0, 10, 5)
+    assert step['torque'] == pytest.approx(537.12)
