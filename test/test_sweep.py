@@ -24,6 +24,11 @@ def test_period_detection_on_known_sequences():
     assert response_period(np.array([a] * 20)) == 1
     assert response_period(np.array([a, b] * 10)) == 2
     assert response_period(np.array([a, b, c, b] * 10)) == 4
+    # period_max itself is searched; one longer is not.
+    assert response_period(np.array([a, b, c, b] * 10), period_max=4) == 4
+    assert response_period(np.array([a, b, c, b] * 10), period_max=3) == 0
+    # Decidable only with more points than the period.
+    assert response_period(np.array([a, b, c, b]), period_max=4) == 0
     rng = np.random.default_rng(1)
     assert response_period(rng.normal(size=(100, 2)), period_max=32) == 0
     assert len(distinct_points(np.array([a, b, c, b] * 10))) == 3
@@ -49,6 +54,14 @@ def test_jump_detection_finds_the_discontinuity_not_the_slope():
     dmax[60:] += 0.4
     rows = jump_rows('up', omega, 2 - smooth, dmax)
     assert len(rows) == 1 and rows[0]['omega_before'] == omega[59]
+
+
+def test_jump_is_judged_against_its_neighbours_only_even_on_a_short_sweep():
+    # Three frequencies: the one other step is the only neighbour of the jump.
+    rows = jump_rows('down', np.array([1.2, 1.1, 1.0]), np.array([0.8, 0.8, 0.79]),
+                     np.array([1.2, 1.2, 1.9]))
+    assert [(r['omega_before'], r['omega_after']) for r in rows] == [(1.1, 1.0)]
+    assert rows[0]['dte_max_before'] == 1.2 and rows[0]['dte_max_after'] == 1.9
 
 
 def test_up_and_down_sweeps_show_hysteresis_at_the_softening_resonance():
