@@ -22,7 +22,7 @@ from gear_dyn_ros.engine import jit, rk4
 
 ROOT = Path(__file__).resolve().parents[1]
 
-PROBE = '''
+PROBE = """
 import json, gear_dyn_ros
 from gear_dyn_ros.engine import GearSolver, rk4
 from gear_dyn_ros.model import Dimensionless
@@ -32,7 +32,7 @@ stats = rk4.run_steps.stats
 print(json.dumps({'file': gear_dyn_ros.__file__, 'y': list(solver.y), 't': solver.t,
                   'hits': sum(stats.cache_hits.values()),
                   'misses': sum(stats.cache_misses.values())}))
-'''
+"""
 
 
 def probe(tree):
