@@ -2,6 +2,8 @@
 
 import json
 import math
+from pathlib import Path
+import re
 import signal
 import time
 
@@ -18,6 +20,7 @@ from rosutil import spin_until
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import SetBool, Trigger
+import yaml
 
 from gear_dyn_ros.config import load_config
 from gear_dyn_ros.engine import GearSolver
@@ -31,17 +34,17 @@ FAST_RAMP = 'max_speed_rate:=1000000.0'
 class Streams:
     """Collects the three sample streams, joint states, clock and diagnostics."""
 
-    def __init__(self, node):
+    def __init__(self, node, ns=NS):
         self.msgs = {'dte': [], 'dte_rate': [], 'contact_state': [], 'mesh_force': []}
         self.joint, self.clock, self.diag, self.events = [], [], [], []
         for name, store in self.msgs.items():
-            node.create_subscription(Float64MultiArray, f'{NS}/{name}', store.append,
+            node.create_subscription(Float64MultiArray, f'{ns}/{name}', store.append,
                                      qos_profile_sensor_data)
-        node.create_subscription(JointState, f'{NS}/joint_states', self.joint.append,
+        node.create_subscription(JointState, f'{ns}/joint_states', self.joint.append,
                                  qos_profile_sensor_data)
         node.create_subscription(Clock, '/clock', self.clock.append, 10)
         node.create_subscription(DiagnosticArray, '/diagnostics', self.diag.append, 10)
-        node.create_subscription(String, f'{NS}/parameter_changes', self.events.append, 10)
+        node.create_subscription(String, f'{ns}/parameter_changes', self.events.append, 10)
 
     def samples(self, name):
         data = [np.asarray(m.data).reshape(-1, 2) for m in self.msgs[name]]
@@ -160,10 +163,69 @@ def test_parameters_valid_take_effect_invalid_are_rejected_with_reason(
     assert wait_diag(ex, streams, lambda v: v['rejected_parameters'] == '3')
 
 
-def test_clock_follows_the_real_time_factor_and_pause_reset_work(start_node, ros_client):
+def reset_expectation(gear_file, rpm, torque, samples_per_mesh=32):
+    """
+    Return the reset state and how far the first sample after it may move, in SI units.
+
+    Computed from the gear-pair file alone (not through gear_dyn_ros.model).  Reset
+    (RealtimeSimulation.reset -> a new GearSolver with its default y0 =
+    Dimensionless.static_dte()) puts the state at (lambda bar, lambda bar') = (1 + T bar, 0)
+    at mesh phase 0, speed and torque kept: lambda = (1 + T bar) b = b + T_p / (r_p k0).
+    That is the static equilibrium of the mean mesh; with the stiffness harmonics and the
+    transmission error it is not an equilibrium of eq. (12) (the code documents it as exact
+    only for constant stiffness and no TE), so the state moves from there at once:
+    delta = lambda bar - (1 + T bar) obeys delta'' + 2 zeta delta' + K delta = g with
+    g = -(K - 1) T bar + K e + 2 zeta e' (e' = W de/dphase).  From rest, with
+    M = max|g| / (1 - K_max h^2 / 2 - 2 zeta h) bounding |delta''| over one sample
+    interval h, |delta(h)| <= M h^2 / 2 and |delta'(h)| <= M h.
+    """
+    cfg = yaml.safe_load(Path(gear_file).read_text())
+    a = math.cos(math.radians(cfg['normal_pressure_angle'])) * math.cos(
+        math.radians(cfg['spiral_angle']))
+    r_p, r_g = a * cfg['pinion']['pitch_radius'], a * cfg['gear']['pitch_radius']
+    m_eq = 1.0 / (r_p ** 2 / cfg['pinion']['inertia'] + r_g ** 2 / cfg['gear']['inertia'])
+    flank = cfg['flanks']['forward' if rpm > 0 else 'reverse']
+    k0 = flank['stiffness']['mean']
+    omega_n = math.sqrt(k0 / m_eq)
+    b = 0.5 * cfg['backlash']
+    load = torque / r_p / (b * k0)
+    omega = 2 * math.pi / 60 * cfg['pinion']['teeth'] * abs(rpm) / omega_n
+    h = 2 * math.pi / (omega * samples_per_mesh)
+    phase = np.linspace(0.0, 2 * math.pi, 20001)
+
+    def series(coeffs, scale):
+        j = np.arange(1, len(coeffs['cos']) + 1)[:, None]
+        value = np.asarray(coeffs['cos']) @ np.cos(j * phase) + np.asarray(
+            coeffs['sin']) @ np.sin(j * phase)
+        deriv = np.asarray(coeffs['sin']) @ (j * np.cos(j * phase)) - np.asarray(
+            coeffs['cos']) @ (j * np.sin(j * phase))
+        return value / scale, deriv / scale
+
+    stiffness, _ = series(flank['stiffness'], k0)
+    te, te_deriv = series(flank['transmission_error'], b)
+    zeta = cfg['damping_ratio']
+    g = -stiffness * load + (1 + stiffness) * te + 2 * zeta * omega * te_deriv
+    k_max = 1 + stiffness.max()
+    m_bound = np.abs(g).max() / (1 - k_max * h * h / 2 - 2 * zeta * h)
+    return {'dte': (1 + load) * b, 'dte_tol': m_bound * h * h / 2 * b,
+            'rate_tol': m_bound * h * b * omega_n, 'dt': h / omega_n, 'b': b}
+
+
+def test_real_time_factor_pause_and_reset_to_static_equilibrium_with_time_going_on(
+        start_node, ros_client, ros_prefix):
+    """
+    The clock runs at the real time factor, stops while paused, and reset restarts the state.
+
+    Reset is checked on the streams: the first samples after the reset time are the static
+    equilibrium at mesh phase 0 (computed from the gear-pair file), drive-side contact, and
+    their times go on from the reset time.  It is done at 30000 rpm (W = 1.40, about 1/45
+    natural period per sample), so the first sample is close enough to the reset state for a
+    tight check (offline, the samples of the steady orbit there stay more than 8x the allowed
+    distance away from the reset state).
+    """
     node, ex = ros_client
     streams = Streams(node)
-    start_node('real_time_factor:=2.0')
+    start_node('real_time_factor:=2.0', FAST_RAMP)
     assert spin_until(ex, lambda: len(streams.clock) > 5, timeout=60)
     wall0, sim0 = time.monotonic(), streams.clock_s()
     spin_until(ex, lambda: time.monotonic() - wall0 > 2.0, timeout=5)
@@ -181,10 +243,65 @@ def test_clock_follows_the_real_time_factor_and_pause_reset_work(start_node, ros
     fut = pause.call_async(SetBool.Request(data=False))
     assert spin_until(ex, fut.done) and fut.result().success
     assert spin_until(ex, lambda: streams.clock_s() > frozen + 0.2, timeout=5)
-    fut = reset.call_async(Trigger.Request())
-    assert spin_until(ex, fut.done) and fut.result().success
-    assert 'static equilibrium' in fut.result().message
-    assert streams.clock_s() > frozen
+
+    # Reset at a speed where one sample interval is short against the natural period; a
+    # lower real time factor keeps the sample rate the client has to take small.
+    rpm, torque = 30000.0, 537.12
+    assert all(r.successful for r in set_params(
+        node, ex, [Parameter('real_time_factor', value=0.25)]))
+    cmd = node.create_publisher(Float64MultiArray, f'{NS}/cmd', 10)
+    assert spin_until(ex, lambda: cmd.get_subscription_count() > 0, timeout=10)
+    cmd.publish(Float64MultiArray(data=[rpm, torque]))
+    assert spin_until(ex, lambda: streams.joint[-1].velocity[0] == rpm * math.pi / 30,
+                      timeout=10)
+    spin_until(ex, lambda: False, timeout=0.3)
+    expect = reset_expectation(ros_prefix / 'share' / 'gear_dyn_ros' / 'config'
+                               / 'nasa_12_36.yaml', rpm, torque)
+    dt = expect['dt']
+    names = ('dte', 'dte_rate', 'contact_state')
+    # The streams are best effort: should a first message after the reset be lost, reset
+    # again (at most three times).
+    for _ in range(3):
+        before = streams.samples('dte')[:, 0].max(initial=-math.inf)
+        clock_before = streams.clock_s()
+        for store in streams.msgs.values():
+            store.clear()
+        fut = reset.call_async(Trigger.Request())
+        assert spin_until(ex, fut.done) and fut.result().success
+        t_reset = float(re.search(r't = ([-+.\deE]+) s', fut.result().message).group(1))
+        # Simulated time goes on: the reset happens at the last sample's time.
+        assert t_reset >= before
+
+        def first(name, t_reset=t_reset):
+            return [m for m in streams.msgs[name] if abs(m.data[0] - t_reset - dt) < dt / 2]
+
+        def passed(name, t_reset=t_reset):
+            return any(m.data[0] > t_reset + 1.5 * dt for m in streams.msgs[name])
+
+        spin_until(ex, lambda: all(first(n) or passed(n) for n in names), timeout=10)
+        if all(first(n) for n in names):
+            break
+    else:
+        pytest.fail('the first messages after three resets were all lost')
+    dte, rate, contact = (np.asarray(first(n)[0].data).reshape(-1, 2) for n in names)
+    # The next sample follows the reset time by one interval, the clock goes on.
+    assert dte[0, 0] == pytest.approx(t_reset + dt, rel=1e-9)
+    assert np.allclose(np.diff(dte[:, 0]), dt, rtol=1e-6)
+    assert spin_until(ex, lambda: streams.clock_s() > max(clock_before, t_reset), timeout=5)
+    # The first sample: the static equilibrium, moved no further than the physics allows in
+    # one sample interval (the bound is 7e-5 of lambda); rate about 0; drive-side contact.
+    assert expect['dte_tol'] < 1e-4 * expect['dte']
+    assert abs(dte[0, 1] - expect['dte']) <= expect['dte_tol']
+    assert abs(rate[0, 1]) <= expect['rate_tol']
+    assert np.all(contact[:, 1] == 1.0)
+    # The whole first message: the offline engine started at that state at mesh phase 0.
+    flank = physical_flank(load_config('nasa_12_36'), 'forward', pinion_torque=torque)
+    omega = flank.scales.omega_ratio(rpm)
+    offline = GearSolver(flank.model, omega, 32, y0=(expect['dte'] / expect['b'], 0.0)).step(
+        n_samples=len(dte))
+    assert np.allclose(dte[:, 1], offline.dte * expect['b'], rtol=1e-9, atol=1e-15)
+    assert np.allclose(rate[:, 1], offline.dte_rate * expect['b'] * flank.scales.omega_n,
+                       rtol=1e-9, atol=1e-12)
 
 
 def read_bag(path, reader_cls=None):
@@ -205,8 +322,6 @@ def read_bag(path, reader_cls=None):
 
 def test_sigint_closes_a_complete_bag_readable_by_mcap_and_rosbags(start_node, ros_client,
                                                                    tmp_path):
-    from pathlib import Path
-
     from rosbags.highlevel import AnyReader
     node, ex = ros_client
     streams = Streams(node)
@@ -297,14 +412,64 @@ def test_ros2_run_lookup_finds_exactly_one_sim_node(ros_prefix):
         ros2_run_resolve('gear_dyn_ros', 'no_such_node', str(ros_prefix))
 
 
-def test_installed_launch_file_compiles_and_starts_sim_node(ros_prefix):
-    import ast
-    src = (ros_prefix / 'share' / 'gear_dyn_ros' / 'launch' / 'sim.launch.py').read_text()
-    tree = ast.parse(src)
-    compile(tree, 'sim.launch.py', 'exec')
-    assert 'generate_launch_description' in [f.name for f in tree.body
-                                             if isinstance(f, ast.FunctionDef)]
-    assert "executable='sim_node'" in src and "'sim_node.yaml'" in src
+def test_installed_launch_file_starts_sim_node_named_streaming_with_its_params_file(
+        ros_prefix, ros_client, tmp_path):
+    """
+    Run what the installed sim.launch.py describes: the named node streams, file values set.
+
+    launch and launch_ros are not on PyPI, so generate_launch_description() is executed with
+    stand-in modules (launch_standin.py) that record the actions; the recorded environment
+    and Node are then started the way launch_ros would (ros2 run lookup of the executable,
+    ``--ros-args -r __node:=NAME --params-file FILE``).  The installed params file repeats
+    the declared defaults, so reading the values back shows the file is accepted and
+    nothing in the description overrides it, not that it was read.
+    """
+    from launch_standin import describe, LaunchedNode
+    from rclpy.parameter import parameter_value_to_python
+    from rosutil import ros2_run_resolve
+
+    from gear_dyn_ros.ros.processes import ros_env
+    share = ros_prefix / 'share' / 'gear_dyn_ros'
+    plan = describe(share / 'launch' / 'sim.launch.py', ros_prefix)
+    assert plan.package_lookups == ['gear_dyn_ros']
+    # Every ROS process here must stay on this machine; so must the launched one.
+    assert plan.env.get('ROS_AUTOMATIC_DISCOVERY_RANGE') == 'LOCALHOST'
+    [sim] = plan.nodes
+    assert sim.package == 'gear_dyn_ros' and sim.name
+    assert share / 'config' / 'sim_node.yaml' in sim.params_files
+    exe = ros2_run_resolve(sim.package, sim.executable, str(ros_prefix))
+    proc = LaunchedNode(sim.command(exe, tmp_path), ros_env(ros_prefix, {**plan.env, **sim.env}),
+                        tmp_path / 'launched.log')
+    try:
+        node, ex = ros_client
+        fqn = f'{sim.namespace}/{sim.name}'
+        streams = Streams(node, ns=fqn)
+        assert spin_until(ex, lambda: (sim.name, sim.namespace or '/')
+                          in node.get_node_names_and_namespaces(), timeout=60), proc.log()
+        assert spin_until(ex, lambda: all(len(m) >= 5 for m in streams.msgs.values())
+                          and streams.joint and streams.clock and streams.diag,
+                          timeout=60), proc.log()
+        expected = sim.expected_parameters(sim.name)
+        assert {'gear_pair', 'initial_speed_rpm', 'samples_per_mesh'} <= set(expected)
+        client = AsyncParameterClient(node, fqn)
+        assert spin_until(ex, client.services_are_ready, timeout=30)
+        future = client.get_parameters(list(expected))
+        assert spin_until(ex, future.done, timeout=10)
+        got = dict(zip(expected, map(parameter_value_to_python, future.result().values)))
+        assert got == expected
+        # The streams follow those values: the sample interval of the file's speed.
+        cfg = yaml.safe_load((share / 'config' / f"{expected['gear_pair']}.yaml").read_text())
+        dt = 60.0 / (cfg['pinion']['teeth'] * abs(expected['initial_speed_rpm'])
+                     * expected['samples_per_mesh'])
+        for name, msgs in streams.msgs.items():
+            for m in msgs:
+                data = np.asarray(m.data).reshape(-1, 2)
+                assert np.allclose(np.diff(data[:, 0]), dt, rtol=1e-6), name
+        assert streams.joint[-1].velocity[0] == pytest.approx(
+            expected['initial_speed_rpm'] * math.pi / 30, rel=1e-12)
+        assert proc.alive()
+    finally:
+        proc.stop()
 
 
 def test_unknown_gear_pair_exits_2_with_the_reason(start_node):
