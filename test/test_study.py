@@ -98,8 +98,8 @@ def test_forward_rules_agree_when_the_sweeps_are_the_papers():
         'sweeping down, the separation that starts near W = 2 lasts down to 0.470; sweeping '
         'up it ends at 2.110.')
     back = finding(findings, BACKSIDE).ours
-    assert re.fullmatch(r'backside sweeping down: \[\(.*0\.5\b.*, .*0\.47\b.*\)\]; sweeping '
-                        r'up: none; lowest lambda bar -1\.300\.', back), back
+    assert back == ('backside sweeping down: 0.5-0.47; sweeping up: none; lowest lambda bar '
+                    '-1.300.')
     assert finding(findings, UNSTEADY).ours == 'frequencies with no period <= 32: [0.51, 0.46].'
     assert [(e['direction'], e['kind'], e['start_omega'], e['end_omega']) for e in rows] == [
         ('up', 'separation', 0.32, 0.34), ('up', 'separation', 0.49, 0.51),
@@ -139,9 +139,8 @@ def test_forward_rules_disagree_with_a_hardening_branch_and_backside_contact_swe
     assert soft.ours.endswith('lasts down to 2.000; sweeping up it ends at 2.300.')
     back = finding(findings, BACKSIDE)
     assert back.verdict == 'disagree'
-    assert back.ours.startswith('backside sweeping down: none; sweeping up: [(')
-    assert back.ours.endswith('lowest lambda bar 0.500.')
-    assert '2.0' in back.ours and '2.1' in back.ours
+    assert back.ours == ('backside sweeping down: none; sweeping up: 2-2.1; lowest lambda bar '
+                         '0.500.')
     both = check_forward(sweeps(up={'backside': [(2.0, 2.1)]}, down={'backside': [(0.5, 0.5)]}))
     assert finding(both[0], BACKSIDE).verdict == 'disagree'
     unsteady = finding(findings, UNSTEADY)
@@ -175,8 +174,6 @@ def test_forward_unsteady_rule_needs_both_frequencies_within_002():
     assert far.ours == 'frequencies with no period <= 32: [0.54, 0.46].'
 
 
-@pytest.mark.xfail(strict=True, reason='bug: the rule has no disagree branch; no period-1 '
-                   'frequency below 0.46 gives partly')
 def test_forward_periodic_rule_disagrees_when_no_low_frequency_is_periodic():
     f = finding(check_forward(sweeps(up={'period': dict.fromkeys(GRID[:27], 0)}))[0],
                 PERIODIC)
@@ -184,8 +181,6 @@ def test_forward_periodic_rule_disagrees_when_no_low_frequency_is_periodic():
     assert f.verdict == 'disagree'
 
 
-@pytest.mark.xfail(strict=True, reason='bug: with no swept frequency below 0.46, "0 of 0" '
-                   'gives agree')
 def test_forward_periodic_rule_is_not_shown_without_frequencies_below_046():
     f = finding(check_forward(sweeps(up={'omega': GRID[GRID > 0.5]},
                                      down={'omega': GRID[GRID > 0.5]}))[0], PERIODIC)
@@ -193,24 +188,18 @@ def test_forward_periodic_rule_is_not_shown_without_frequencies_below_046():
     assert f.verdict == 'not shown'
 
 
-@pytest.mark.xfail(strict=True, reason='bug: the rule has no disagree branch; no separation '
-                   'near any of the four resonances gives partly')
 def test_forward_separation_rule_disagrees_when_nothing_separates():
     f = finding(check_forward(sweeps())[0], SEPARATION)
     assert f.ours == 'separation bands sweeping up: '
     assert f.verdict == 'disagree'
 
 
-@pytest.mark.xfail(strict=True, reason='bug: the directions are pooled; unsteady at 0.46 '
-                   'sweeping up (paper: down) counts as the paper')
 def test_forward_unsteady_rule_looks_for_046_in_the_down_sweep():
     f = finding(check_forward(sweeps(up={'period': {0.46: 0, 0.51: 0}}))[0], UNSTEADY)
     assert f.ours == 'frequencies with no period <= 32: [0.46, 0.51].'
     assert f.verdict == 'partly'
 
 
-@pytest.mark.xfail(strict=True, reason='bug: the backside bands are printed as a raw list '
-                   'of numpy scalars, e.g. [(np.float64(0.5), np.float64(0.47))]')
 def test_forward_backside_text_prints_plain_numbers():
     assert 'np.' not in finding(check_forward(sweeps(**PAPER_LIKE))[0], BACKSIDE).ours
 
@@ -241,8 +230,6 @@ def test_reverse_rules_verdicts_and_counts(up, down, verdicts, ours):
     assert findings[1].why == ('' if verdicts[1] == 'agree' else '0 = no period up to 32 found')
 
 
-@pytest.mark.xfail(strict=True, reason='bug: the rule has no disagree branch; no periodic '
-                   'response at all gives partly')
 def test_reverse_period_rule_disagrees_when_no_response_is_periodic():
     f = check_reverse(sweeps({'period': dict.fromkeys(GRID, 0)},
                              {'period': dict.fromkeys(GRID, 0)}))[0][1]
@@ -297,9 +284,6 @@ def test_backlash_stiffness_rule_disagrees_unless_stiffness_falls_at_every_step(
     assert f.verdict == 'disagree'
 
 
-@pytest.mark.xfail(strict=True, reason='bug: no backside contact at the smallest backlash '
-                   'but some at larger ones gives not shown, with the why "no backside contact '
-                   'at any backlash"')
 def test_backlash_contact_rule_disagrees_when_backside_contact_grows_with_backlash():
     contact = check_backlash(*backlash_studies((0, 2, 3, 0), (1, 2, 3, 4)))[0]
     assert contact.ours == ('frequencies with backside contact: b=0.01in: 0, b=0.02in: 4, '
@@ -342,15 +326,11 @@ def test_damping_rules_verdicts_and_counts(amplitude, backside, odd, verdicts):
     assert (findings[1].why == '') == (backside[0] > 0)
 
 
-@pytest.mark.xfail(strict=True, reason='bug: backside contact growing with damping (1, 4, 6) '
-                   'gives not shown although contact is shown at zeta = 0.01')
 def test_damping_contact_rule_disagrees_when_backside_contact_grows_with_damping():
     f = check_damping(damping_studies((0.9, 0.5, 0.2), (1, 4, 6), (0, 0, 0)))[1]
     assert f.verdict == 'disagree'
 
 
-@pytest.mark.xfail(strict=True, reason='bug: equal amplitudes at zeta = 0.01 and 0.03 give '
-                   "agree; check_backlash's amplitude rule calls such a tie partly")
 def test_damping_amplitude_rule_is_partly_when_amplitude_only_sometimes_falls():
     f = check_damping(damping_studies((0.5, 0.5, 0.3), (0, 0, 0), (0, 0, 0)))[0]
     assert f.verdict == 'partly'

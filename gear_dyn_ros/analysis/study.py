@@ -102,6 +102,18 @@ def _events_md(rows, paper):
     return '\n'.join(lines)
 
 
+def _share_verdict(count, total):
+    """Verdict of 'all of them': agree (all), partly (some), disagree (none), not shown."""
+    if total == 0:
+        return 'not shown'
+    return 'agree' if count == total else ('partly' if count else 'disagree')
+
+
+def _bands_text(bands):
+    """Return bands of W as plain text, e.g. '0.506-0.473, 0.35-0.33', or 'none'."""
+    return ', '.join(f'{a:.4g}-{b:.4g}' for a, b in bands) or 'none'
+
+
 def _all_events(results):
     rows = []
     for r in results.values():
@@ -123,10 +135,11 @@ def check_forward(fw):
     out = []
     low = _in_band(up, 0.0, 0.46)
     periodic = int(np.count_nonzero(up.stats['period'][low] == 1))
+    n_low = int(low.sum())
     out.append(Finding('3.1', 'Sweeping up, the response is periodic up to W = 0.46.',
-                       f'{periodic} of {int(low.sum())} up-sweep frequencies below 0.46 '
+                       f'{periodic} of {n_low} up-sweep frequencies below 0.46 '
                        'have period 1.',
-                       'agree' if periodic == low.sum() else 'partly'))
+                       _share_verdict(periodic, n_low)))
     sep_up = _bands(rows, 'separation', 'up')
     near = {w: any(a - 0.06 <= w <= b + 0.06 for a, b in sep_up) for w in (1 / 3, 0.5, 1.0,
                                                                            2.0)}
@@ -135,7 +148,7 @@ def check_forward(fw):
         '(W ~ 0.5) super-harmonic resonances, the primary resonance (W ~ 1) and the '
         'principal parametric resonance (W ~ 2); Table 2 cases D, C, B, A.',
         'separation bands sweeping up: ' + ', '.join(f'{a:.2f}-{b:.2f}' for a, b in sep_up),
-        'agree' if all(near.values()) else 'partly',
+        'agree' if all(near.values()) else ('partly' if any(near.values()) else 'disagree'),
         '' if all(near.values()) else 'missing near W = ' + ', '.join(
             f'{w:.2f}' for w, ok in near.items() if not ok) + ': our estimated stiffness '
         "and TE harmonics (not the paper's FEM values) excite those resonances less."))
@@ -158,7 +171,8 @@ def check_forward(fw):
     out.append(Finding(
         '3.1', 'Backside contact (a hardening branch) only in the sweep down, between W = '
         "0.5062 and 0.4726 (case A'); none sweeping up.",
-        f"backside sweeping down: {back_down or 'none'}; sweeping up: {back_up or 'none'}; "
+        f'backside sweeping down: {_bands_text(back_down)}; sweeping up: '
+        f'{_bands_text(back_up)}; '
         f"lowest lambda bar {down.stats['dte_min'].min():.3f}.",
         'agree' if back_down and not back_up else 'disagree',
         '' if back_down else 'our deepest excursion does not pass lambda bar = -1: the '
@@ -166,7 +180,8 @@ def check_forward(fw):
         'here'))
     aperiodic = np.round(np.concatenate([r.omega[r.stats['period'] == 0]
                                          for r in (up, down)]), 3).tolist()
-    unsteady = [w for w in (0.46, 0.51) if _near(aperiodic, w, 0.02)]
+    unsteady = [w for w, r in ((0.46, down), (0.51, up))
+                if _near(r.omega[r.stats['period'] == 0], w, 0.02)]
     out.append(Finding(
         '3.1', 'Unsteady (chaotic or quasi-periodic) responses near the super-harmonic '
         'resonances, W ~ 0.46 (down) and 0.51 (up).',
@@ -188,7 +203,8 @@ def check_reverse(rv):
                    'agree' if not backside and rows else 'disagree'),
            Finding('3.1', 'Reverse motion: periodic (one line) and 2T-subharmonic (two lines) '
                    'responses only, no complex dynamics.', f'periods found: {periods}.',
-                   'agree' if set(periods) <= {1, 2} else 'partly',
+                   'agree' if set(periods) <= {1, 2} else (
+                       'partly' if set(periods) & {1, 2} else 'disagree'),
                    '' if set(periods) <= {1, 2} else '0 = no period up to 32 found')]
     return out, rows
 
@@ -202,8 +218,10 @@ def check_backlash(studies, scales_b, means):
     keys = list(studies)
     decreasing = all(back[a] >= back[b] for a, b in zip(keys, keys[1:]))
     steps = [amp[b] - amp[a] for a, b in zip(keys, keys[1:])]
-    if back[keys[0]] == 0:
+    if not any(back.values()):
         back_verdict = 'not shown'
+    elif back[keys[0]] == 0:
+        back_verdict = 'disagree'
     elif decreasing and back[keys[-1]] == 0:
         back_verdict = 'agree'
     else:
@@ -218,8 +236,8 @@ def check_backlash(studies, scales_b, means):
                 'frequencies with backside contact: ' + ', '.join(f'{k}: {v}' for k, v in
                                                                   back.items()) + '.',
                 back_verdict,
-                '' if back[keys[0]] > 0 else 'no backside contact at any backlash with our '
-                'estimated excitation (see 3.1)'),
+                'no backside contact at any backlash with our estimated excitation (see 3.1)'
+                if back_verdict == 'not shown' else ''),
         Finding('3.2', 'The vibration amplitude grows with the backlash.',
                 'largest peak-to-peak DTE: ' + ', '.join(f'{k}: {v * 1e6:.0f} um' for k, v in
                                                          amp.items()) + '.',
@@ -244,18 +262,27 @@ def check_damping(studies):
     odd = {k: int(sum(np.count_nonzero(r.stats['period'] != 1) for r in v.values()))
            for k, v in studies.items()}
     keys = list(studies)
-    falling = all(amp[a] >= amp[b] for a, b in zip(keys, keys[1:]))
+    steps = [amp[b] - amp[a] for a, b in zip(keys, keys[1:])]
+    if all(d < -1e-12 for d in steps):
+        amp_verdict = 'agree'
+    else:
+        amp_verdict = 'partly' if all(d <= 1e-12 for d in steps) else 'disagree'
+    if back[keys[0]] == 0:
+        back_verdict = 'not shown' if not any(back.values()) else 'disagree'
+    else:
+        back_verdict = ('agree' if all(back[a] >= back[b] for a, b in zip(keys, keys[1:]))
+                        else 'disagree')
     return [
         Finding('3.3', 'Higher damping reduces the vibration amplitude.',
                 'largest peak-to-peak lambda bar: ' + ', '.join(f'{k}: {v:.3f}' for k, v in
                                                                 amp.items()) + '.',
-                'agree' if falling else 'disagree'),
+                amp_verdict),
         Finding('3.3', 'Double-sided impacts vanish gradually with damping.',
                 'frequencies with backside contact: ' + ', '.join(f'{k}: {v}' for k, v in
                                                                   back.items()) + '.',
-                'agree' if all(back[a] >= back[b] for a, b in zip(keys, keys[1:])) and
-                back[keys[0]] > 0 else 'not shown',
-                '' if back[keys[0]] > 0 else 'no backside contact even at zeta = 0.01 here'),
+                back_verdict,
+                'no backside contact even at zeta = 0.01 here' if back_verdict == 'not shown'
+                else ''),
         Finding('3.3', 'Chaotic and subharmonic responses may exist depending on damping.',
                 'frequencies not of period 1: ' + ', '.join(f'{k}: {v}' for k, v in
                                                             odd.items()) + '.',
