@@ -1,5 +1,5 @@
 """
-The ``gear-dyn`` command line: sweeps, single-frequency runs, re-plotting.
+The ``gear-dyn`` command line: sweeps, single-frequency runs, re-plotting, bag repair.
 
 Every user error (bad file, key, value, option or range) prints one line naming the problem
 and exits with status 2; nothing already written is removed.
@@ -145,6 +145,15 @@ def build_parser():
         p.add_argument('--out', required=True, type=Path, help='output folder')
         p.add_argument('--energy', type=_float, default=0.999, help='fraction of the AC '
                        'energy the kept harmonics capture (default 0.999)')
+
+    bg = sub.add_parser('bag', help='sim_node bags: reindex one cut off by SIGKILL')
+    bsub = bg.add_subparsers(dest='bag_command', parser_class=Parser)
+    ri = bsub.add_parser('reindex', help='write a complete MCAP file (summary, statistics, '
+                         'indexes, footer) with every intact record of a bag that lacks them')
+    ri.add_argument('bag', type=Path, metavar='BAG',
+                    help='.mcap file, complete or cut off (never modified)')
+    ri.add_argument('--out', type=Path, metavar='FILE', help='output file, must not exist '
+                    '(default: <bag stem>.reindexed.mcap next to the bag)')
 
     sub.add_parser('presets', help='list the gear-pair presets found')
     return parser
@@ -361,6 +370,17 @@ def cmd_stiffness(args):
     return 0
 
 
+def cmd_bag(args):
+    """Run ``gear-dyn bag reindex``."""
+    from .reindex import reindex
+
+    if args.bag_command != 'reindex':
+        raise UsageError('gear-dyn bag: error: choose reindex')
+    report = reindex(args.bag, args.out)
+    print('\n'.join(report.lines()))
+    return 0
+
+
 def _nearest_windows(windows, omega):
     """Pick the window nearest to W = omega in each (label, direction)."""
     best = {}
@@ -400,7 +420,7 @@ def main(argv=None):
             return 0
         return {'sweep': cmd_sweep, 'simulate': cmd_simulate, 'plot': cmd_plot,
                 'analyze': cmd_analyze, 'study': cmd_study,
-                'stiffness': cmd_stiffness}[args.command](args)
+                'stiffness': cmd_stiffness, 'bag': cmd_bag}[args.command](args)
     except UsageError as exc:
         print(exc, file=sys.stderr)
         return 2
