@@ -16,15 +16,47 @@ Physical model (eqs. 1-11 of the reference paper)::
 torsional, but w_n = sqrt(k0 / m_eq) with m_eq in kg needs a linear stiffness.  The radii
 r_p, r_g of eqs. (1), (2), (10) are the lever arms of the normal mesh force; with eq. (3)
 they are a * r_pitch, which is the default when a file gives no base radius.
+
+Representable coefficients (:func:`check_coefficients`).  Since m_eq w_n^2 = k0, the load
+is T bar = delta_s / b with delta_s = T_m / (r_p k0) the static mesh deflection, and the
+transmission error is e / b: both are lengths in units of the half backlash.  The
+integrator compares u = lambda bar - e bar with the backlash edges +-1 and integrates
+K (u - s); a double resolves u only to |u| * 2.2e-16.  With |T bar|, |e bar| <=
+:data:`MAX_DIMENSIONLESS` = 1e6 the edges are resolved to better than 1e-9 b (nine
+significant digits of the backlash survive) and every intermediate of a step (products of
+state, stiffness and rates of order 1e6 or less) stays more than 290 decades below
+overflow; beyond it the backlash dissolves into round-off and, further out, the
+arithmetic overflows (1e-315 m gives T bar = inf).  The SI scales (b, b w_n, k0 b, w_n,
+1 / w_n) turn dimensionless values between machine epsilon and 1e6 back into SI numbers,
+so each must lie in [:data:`SCALE_MIN`, :data:`SCALE_MAX`] = [DBL_MIN / eps, DBL_MAX /
+1e6] for those products to stay normal floats.  The mesh stiffness must be > 0 over the
+whole mesh period on the loaded flank and the backside, checked with a bound on the
+series between grid points (:func:`series_bounds`); a stiffer contact than
+:data:`MAX_STIFFNESS_RATIO` k0 would leave fewer than 64 RK4 steps per local natural
+period at the default 1024 per natural period.  A value outside these limits is refused
+with :class:`~gear_dyn_ros.params.ConfigError` naming the key, the value and the range
+computed from the other values.
 """
 
 from dataclasses import dataclass, field
+from decimal import Decimal, localcontext
 import math
+import sys
 
 import numpy as np
 
 from .engine.law import P_BACK_MEAN, P_DAMP_CONTACT, P_DAMP_SEPARATION, P_LOAD, P_SIZE, P_W
 from .params import ConfigError
+
+#: Largest |T bar| and |e bar| (units of the half backlash b); see the module doc.
+MAX_DIMENSIONLESS = 1e6
+#: Range of the SI scale factors (b, b w_n, k0 b, w_n, 1 / w_n): DBL_MIN / eps ...
+SCALE_MIN = sys.float_info.min / sys.float_info.epsilon
+#: ... DBL_MAX / MAX_DIMENSIONLESS.
+SCALE_MAX = sys.float_info.max / MAX_DIMENSIONLESS
+#: Largest stiffness over k0: 64 RK4 steps per local natural period at 1024 per natural
+#: period (the default steps_per_natural_period) is (1024 / 64)^2.
+MAX_STIFFNESS_RATIO = (1024 / 64) ** 2
 
 
 @dataclass(frozen=True)
@@ -57,10 +89,15 @@ class Dimensionless:
             harm[i, :len(r)] = r
         return harm
 
-    def kernel_params(self, omega):
-        """Parameter vector p of the kernels at frequency ratio W = ``omega``."""
-        if not (omega > 0 and math.isfinite(omega)):
-            raise ConfigError(f'omega: invalid value {omega!r}; allowed: a finite number > 0')
+    def kernel_params(self, omega, allow_zero=False):
+        """
+        Parameter vector p of the kernels at frequency ratio W = ``omega``.
+
+        ``allow_zero`` admits W = 0 (a stopped mesh, for the time-regime kernel).
+        """
+        if not ((omega > 0 or (allow_zero and omega == 0)) and math.isfinite(omega)):
+            low = '>= 0' if allow_zero else '> 0'
+            raise ConfigError(f'omega: invalid value {omega!r}; allowed: a finite number {low}')
         p = np.zeros(P_SIZE)
         p[P_W] = omega
         p[P_LOAD] = self.load
@@ -81,6 +118,137 @@ class Dimensionless:
         """Plain-data form for result files and bags."""
         return {k: (list(v) if isinstance(v, tuple) else v)
                 for k, v in ((k, getattr(self, k)) for k in self.__dataclass_fields__)}
+
+
+def series_bounds(mean, cos_c, sin_c):
+    """
+    Guaranteed bounds ``(low, high, phase_low)`` of mean + sum_j c_j cos(j phi) + s_j sin.
+
+    The series is evaluated on N = max(1024, 32 n) phases (n harmonics); between grid
+    points it can go beyond the grid values by at most (dphi / 2)^2 / 2 max|f''| <=
+    dphi^2 / 8 sum_j j^2 (|c_j| + |s_j|), which widens the bounds.  ``phase_low`` (rad) is
+    where the grid minimum lies.  Non-finite results come back as nan.
+    """
+    n_harm = max(len(cos_c), len(sin_c))
+    if n_harm == 0:
+        return float(mean), float(mean), 0.0
+    n = max(1024, 32 * n_harm)
+    phi = np.arange(n) * (2.0 * math.pi / n)
+    with np.errstate(all='ignore'):
+        values = _series(phi, cos_c, sin_c) + mean
+        curv = sum(j * j * abs(c) for j, c in enumerate(cos_c, start=1)) + sum(
+            j * j * abs(c) for j, c in enumerate(sin_c, start=1))
+        margin = (2.0 * math.pi / n) ** 2 / 8.0 * curv
+    if not (np.all(np.isfinite(values)) and math.isfinite(margin)):
+        return math.nan, math.nan, 0.0
+    i = int(np.argmin(values))
+    return float(values[i] - margin), float(values.max() + margin), float(phi[i])
+
+
+def _amplitude(cos_c, sin_c):
+    """Upper bound of |sum_j c_j cos(j phi) + s_j sin(j phi)|: sum of the amplitudes."""
+    n = max(len(cos_c), len(sin_c))
+    cs = list(cos_c) + [0.0] * (n - len(cos_c))
+    ss = list(sin_c) + [0.0] * (n - len(sin_c))
+    return math.fsum(math.hypot(c, s) for c, s in zip(cs, ss))
+
+
+def _g(x):
+    """Format a Decimal or float in 4 significant digits, beyond float range too."""
+    return format(Decimal(x) if not isinstance(x, Decimal) else x, '.4g')
+
+
+def check_stiffness(key, mean, cos_c, sin_c, k0, unit=' N/m'):
+    """
+    Refuse a stiffness series (relative to k0) not > 0 everywhere or too stiff.
+
+    ``mean``, ``cos_c``, ``sin_c`` are in the unit of ``k0`` (N/m, or 1 for dimensionless
+    series with k0 = 1).  Raises :class:`ConfigError` naming ``key``.
+    """
+    low, high, phase = series_bounds(mean / k0, [c / k0 for c in cos_c],
+                                     [c / k0 for c in sin_c])
+    if not (math.isfinite(low) and math.isfinite(high)):
+        raise ConfigError(f'{key}: the series overflows float range; allowed: '
+                          'coefficients whose sum is representable')
+    if low <= 0:
+        raise ConfigError(f'{key}: mean + harmonics reaches {_g(low * k0)}{unit} near mesh '
+                          f'phase {phase / (2 * math.pi):.4f} periods (bound between grid '
+                          'points included); allowed: a stiffness > 0 over the whole mesh '
+                          'period')
+    if high > MAX_STIFFNESS_RATIO:
+        raise ConfigError(f'{key}: mean + harmonics reaches {_g(high * k0)}{unit} = '
+                          f'{high:.4g} k0; allowed: at most {MAX_STIFFNESS_RATIO:g} k0 '
+                          f'({_g(MAX_STIFFNESS_RATIO * k0)}{unit}; RK4 resolution)')
+
+
+def check_coefficients(values, flank, changes=()):
+    """
+    Refuse physical values whose dimensionless coefficients are not representable.
+
+    ``values`` is a validated physical configuration with the ``changes`` applied,
+    ``flank`` the loaded flank.  The limits (module doc) are checked in exact decimal
+    arithmetic, so an extreme value cannot overflow the check itself; the message names
+    ``pinion_torque`` when only the torque was changed, else ``backlash``, with the
+    allowed range computed from the other values.  Returns nothing.
+    """
+    d = Decimal
+    with localcontext() as ctx:
+        ctx.prec = 30
+        data = values['flanks'][flank]
+        a = d(math.cos(math.radians(values['normal_pressure_angle']))
+              * math.cos(math.radians(values['spiral_angle'])))
+        r_p = d(values['pinion']['base_radius']) or a * d(values['pinion']['pitch_radius'])
+        r_g = d(values['gear']['base_radius']) or a * d(values['gear']['pitch_radius'])
+        m_eq = 1 / (r_p ** 2 / d(values['pinion']['inertia'])
+                    + r_g ** 2 / d(values['gear']['inertia']))
+        k0 = d(data['stiffness']['mean'])
+        omega_n = (k0 / m_eq).sqrt()
+        lo, hi = d(SCALE_MIN), d(SCALE_MAX)
+        for name, v in (('equivalent mass m_eq', m_eq), ('natural frequency w_n', omega_n),
+                        ('time scale 1 / w_n', 1 / omega_n)):
+            if not lo <= v <= hi:
+                raise ConfigError(f'pinion.inertia, gear.inertia, flanks.{flank}.stiffness.'
+                                  f'mean: the {name} = {_g(v)} (SI) is outside float range '
+                                  f'with margin; allowed: [{SCALE_MIN:.3g}, {SCALE_MAX:.3g}]')
+        torque = d(values['pinion_torque'])
+        backlash = d(values['backlash'])
+        b = backlash / 2
+        delta_s = torque / (r_p * k0)
+        amp = d(_amplitude(data['transmission_error']['cos'],
+                           data['transmission_error']['sin']))
+        big = d(MAX_DIMENSIONLESS)
+        b_min = max(delta_s / big, amp / big, lo, lo / omega_n, lo / k0)
+        b_max = min(hi, hi / omega_n, hi / k0)
+        load = delta_s / b
+        by_torque = 'pinion_torque' in changes and 'backlash' not in changes
+        t_max = big * r_p * k0 * b
+        if load > big and by_torque:
+            raise ConfigError(f'pinion_torque: invalid value {values["pinion_torque"]!r} N m: '
+                              f'it gives T bar = {_g(load)} (> {MAX_DIMENSIONLESS:g}); '
+                              f'allowed: [0.0, {_g(t_max)}] N m for this gear pair and '
+                              f'backlash {values["backlash"]!r} m (flank {flank})')
+        if not b_min <= b <= b_max:
+            if load > big:
+                what = (f'T bar = {_g(load)} (> {MAX_DIMENSIONLESS:g}; at this backlash '
+                        f'pinion_torque <= {_g(t_max)} N m)')
+            elif amp / b > big:
+                what = f'max |e| / b = {_g(amp / b)} (> {MAX_DIMENSIONLESS:g})'
+            else:
+                what = 'SI scales b, b w_n or k0 b outside float range with margin'
+            raise ConfigError(f'backlash: invalid value {values["backlash"]!r} m: it gives '
+                              f'{what}; allowed: [{_g(2 * b_min)}, {_g(2 * b_max)}] m for this '
+                              f'gear pair (flank {flank}) and a pinion torque of '
+                              f'{values["pinion_torque"]!r} N m')
+
+
+def max_torque(scales):
+    """
+    Largest pinion torque (N m) with T bar <= :data:`MAX_DIMENSIONLESS` for these scales.
+
+    Smaller than the exact limit by 1e-12 relative, so that the float product cannot round
+    above what :func:`check_coefficients` (exact decimal arithmetic) accepts.
+    """
+    return MAX_DIMENSIONLESS * scales.r_p * scales.k0 * scales.half_backlash * (1 - 1e-12)
 
 
 def _series(phase, cos_c, sin_c):
@@ -165,6 +333,7 @@ def physical_flank(cfg, flank=None, **changes):
     if flank not in values['flanks']:
         raise ConfigError(f'flank: {flank!r} has no data in flanks '
                           f'(available: {", ".join(values["flanks"])})')
+    check_coefficients(values, flank, tuple(changes))
     data = values['flanks'][flank]
     a = math.cos(math.radians(values['normal_pressure_angle'])) * math.cos(
         math.radians(values['spiral_angle']))
@@ -181,6 +350,11 @@ def physical_flank(cfg, flank=None, **changes):
         other = values['flanks']['forward' if flank == 'reverse' else 'reverse']['stiffness']
     else:
         other = stiff
+    check_stiffness(f'flanks.{flank}.stiffness', k0, stiff['cos'], stiff['sin'], k0)
+    if other is not stiff:
+        back = 'forward' if flank == 'reverse' else 'reverse'
+        check_stiffness(f'flanks.{back}.stiffness (backside of {flank})', other['mean'],
+                        other['cos'], other['sin'], k0)
     model = Dimensionless(
         damping_ratio=values['damping_ratio'],
         load=load,
@@ -218,9 +392,19 @@ def dimensionless_model(cfg, flank=None, **changes):
     if flank not in (None, 'forward'):
         raise ConfigError(f'flank: {flank!r}; a dimensionless model has one flank only')
     back = cfg['backside_stiffness']
+    load = changes.get('load', cfg['load'])
+    amp = _amplitude(cfg['transmission_error']['cos'], cfg['transmission_error']['sin'])
+    for key, v in (('load', load), ('transmission_error', amp)):
+        if not v <= MAX_DIMENSIONLESS:
+            raise ConfigError(f'{key}: invalid value {v!r} (largest magnitude); allowed: at '
+                              f'most {MAX_DIMENSIONLESS:g} (units of b; float resolution of '
+                              'the backlash)')
+    check_stiffness('stiffness', 1.0, cfg['stiffness']['cos'], cfg['stiffness']['sin'], 1.0,
+                    '')
+    check_stiffness('backside_stiffness', back['mean'], back['cos'], back['sin'], 1.0, '')
     model = Dimensionless(
         damping_ratio=changes.get('damping_ratio', cfg['damping_ratio']),
-        load=changes.get('load', cfg['load']),
+        load=load,
         stiffness_cos=tuple(cfg['stiffness']['cos']),
         stiffness_sin=tuple(cfg['stiffness']['sin']),
         te_cos=tuple(cfg['transmission_error']['cos']),
