@@ -5,7 +5,9 @@ This is the only analysis module that imports matplotlib (the Agg backend: files
 screen).  Colours follow the paper's Fig. 22: up sweep red, down sweep black.
 """
 
+import errno
 from pathlib import Path
+import warnings
 
 import matplotlib
 
@@ -103,40 +105,82 @@ def spectrum(ax, order, amplitude):
     ax.set_title('Spectrum')
 
 
-def _save(fig, path):
-    fig.tight_layout()
-    fig.savefig(path, dpi=130)
-    plt.close(fig)
-    return Path(path)
+def _render(path, make, files=None):
+    """
+    Write the figure ``make()`` returns to ``path`` atomically, then close it.
+
+    PNG unless the suffix names another format.  With ``files`` (a dict) an error is
+    recorded there instead of raised (see :func:`gear_dyn_ros.analysis.results.write_file`);
+    an error while drawing (e.g. data too extreme for matplotlib) counts as a failed file,
+    like a write error.
+    """
+    from .results import OutputError, write_file
+
+    path = Path(path)
+    figs = []
+
+    def write(fh):
+        try:
+            fig = make()
+            figs.append(fig)
+            fig.tight_layout()
+            fig.savefig(fh, dpi=130, format=path.suffix[1:] or 'png')
+        except OSError:
+            raise
+        except Exception as exc:  # matplotlib raises many types on unplottable data
+            what = ' '.join(str(exc).split())[:200]
+            raise OutputError(errno.EINVAL, f'cannot draw ({type(exc).__name__}: {what})',
+                              path) from None
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter('ignore', RuntimeWarning)
+            write_file(path, write, True, files)
+    finally:
+        for fig in figs:
+            plt.close(fig)
+    return path
 
 
-def save_sweep_plots(results, out_dir, title=''):
+def _plot(path, draw, size, files=None, title=''):
+    """Draw ``draw(ax)`` on a new figure of ``size`` and write it (see :func:`_render`)."""
+    def make():
+        fig, ax = plt.subplots(figsize=size)
+        try:
+            draw(ax)
+            if title:
+                fig.suptitle(_title(title), fontsize='small')
+        except BaseException:
+            plt.close(fig)
+            raise
+        return fig
+    return _render(path, make, files)
+
+
+def _title(text, limit=200):
+    """Return plain title text: '$' escaped (no mathtext), at most ``limit`` characters."""
+    text = ' '.join(str(text).split())
+    text = text if len(text) <= limit else text[:limit - 3] + '...'
+    return text.replace('$', r'\$')
+
+
+def save_sweep_plots(results, out_dir, title='', files=None):
     """Write ``bifurcation.png`` and ``amplitude_frequency.png``; returns their paths."""
     out = Path(out_dir)
-    paths = []
-    for name, draw in (('bifurcation', bifurcation), ('amplitude_frequency',
-                                                      amplitude_frequency)):
-        fig, ax = plt.subplots(figsize=(9, 5))
-        draw(ax, results)
-        if title:
-            fig.suptitle(title, fontsize='small')
-        paths.append(_save(fig, out / f'{name}.png'))
-    return paths
+    return [_plot(out / f'{name}.png', lambda ax, draw=draw: draw(ax, results), (9, 5),
+                  files, title)
+            for name, draw in (('bifurcation', bifurcation),
+                               ('amplitude_frequency', amplitude_frequency))]
 
 
-def save_simulation_plots(samples, poincare, order, amplitude, out_dir, periods=20):
+def save_simulation_plots(samples, poincare, order, amplitude, out_dir, periods=20,
+                          files=None):
     """Write time history, phase portrait, Poincare map and spectrum PNGs."""
     out = Path(out_dir)
-    paths = []
-    for name, draw in (
-            ('time_history', lambda ax: time_history(ax, samples, periods)),
-            ('phase_portrait', lambda ax: phase_portrait(ax, samples, poincare)),
-            ('poincare_map', lambda ax: poincare_map(ax, poincare, samples.omega)),
-            ('spectrum', lambda ax: spectrum(ax, order, amplitude))):
-        fig, ax = plt.subplots(figsize=(7, 4.5))
-        draw(ax)
-        paths.append(_save(fig, out / f'{name}.png'))
-    return paths
+    return [_plot(out / f'{name}.png', draw, (7, 4.5), files) for name, draw in (
+        ('time_history', lambda ax: time_history(ax, samples, periods)),
+        ('phase_portrait', lambda ax: phase_portrait(ax, samples, poincare)),
+        ('poincare_map', lambda ax: poincare_map(ax, poincare, samples.omega)),
+        ('spectrum', lambda ax: spectrum(ax, order, amplitude)))]
 
 
 def ramp_bifurcation(ax, ramp):
@@ -171,9 +215,7 @@ def save_ramp_plots(ramp, out_dir):
     out = Path(out_dir)
     paths = []
     for name, draw in (('ramp_bifurcation', ramp_bifurcation), ('order_map', order_map)):
-        fig, ax = plt.subplots(figsize=(9, 5))
-        draw(ax, ramp)
-        paths.append(_save(fig, out / f'{name}.png'))
+        paths.append(_plot(out / f'{name}.png', lambda ax, draw=draw: draw(ax, ramp), (9, 5)))
     return paths
 
 
@@ -212,9 +254,7 @@ def bifurcation_overlay(ax, studies, direction='down'):
 
 def save_figure(draw, path, size=(9, 5)):
     """Draw with ``draw(ax)`` into a new figure and write it to ``path``."""
-    fig, ax = plt.subplots(figsize=size)
-    draw(ax)
-    return _save(fig, path)
+    return _plot(path, draw, size)
 
 
 def fit_plot(ax, phase, values, fit, ylabel, title, sample_label='table'):

@@ -5,24 +5,124 @@ A sweep is stored as ``result.npz`` (arrays) beside ``result.json`` (metadata: t
 configuration, the dimensionless model, solver settings, versions, command line, status),
 plus the CSV tables ``summary.csv``, ``poincare.csv``, ``events.csv`` and ``jumps.csv``.
 :func:`load_result` reads the pair back so plots can be redrawn without re-simulating.
+
+Every file is written atomically (a temporary file in the same folder, fsync, rename), so a
+file is either the new one, whole, or absent; ``result.json`` is written last and lists
+each file with its status (``files``), and its ``status`` is 'complete' only when every
+direction finished and every file was written.  Non-finite numbers are never written as
+numbers: CSV cells are left empty and JSON holds null.
 """
 
+import contextlib
 import csv
 import datetime
+import errno
 import json
+import math
+import os
 from pathlib import Path
 import platform
+import secrets
 import sys
 
 import numpy as np
 
 from .contact import EVENT_COLUMNS, event_rows, JUMP_COLUMNS, jump_rows
-from .sweep import STAT_COLUMNS, SweepResult
+from .sweep import non_finite, STAT_COLUMNS, SweepResult
 from ..params import ConfigError
 
 FORMAT = 'gear_dyn_ros.sweep/1'
 SUMMARY_COLUMNS = ('direction', 'omega') + STAT_COLUMNS
 POINCARE_COLUMNS = ('direction', 'omega', 'index', 'dte', 'dte_rate')
+#: Largest result.json that :func:`load_result` reads.
+MAX_RESULT_JSON_BYTES = 64 * 1024 * 1024
+
+
+class OutputError(OSError):
+    """
+    An output file could not be written.
+
+    ``filename`` is the file, ``strerror`` the OS error, ``note`` what was kept.
+    """
+
+    def __init__(self, code, strerror, filename, note=''):
+        super().__init__(code, strerror, str(filename))
+        self.note = note
+
+    def __str__(self):
+        note = f'; {self.note}' if self.note else ''
+        return f'{self.filename}: cannot write ({self.strerror}){note}'
+
+
+@contextlib.contextmanager
+def atomic_file(path, binary=False):
+    """
+    Open a new temporary file beside ``path``; on a clean exit fsync it and rename it there.
+
+    On any error the temporary file is removed and ``path`` is left as it was; an OSError
+    is raised as :class:`OutputError` naming ``path``.
+    """
+    path = Path(path)
+    tmp = path.with_name(f'.{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp')
+    try:
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+        with os.fdopen(fd, 'wb' if binary else 'w', **({} if binary else {
+                'newline': '', 'encoding': 'utf-8'})) as fh:
+            yield fh
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException as exc:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        if isinstance(exc, OSError) and not isinstance(exc, OutputError):
+            raise OutputError(exc.errno or errno.EIO, exc.strerror or str(exc), path) from None
+        raise
+    with contextlib.suppress(OSError):
+        dfd = os.open(path.parent, os.O_RDONLY)
+        try:
+            os.fsync(dfd)
+        finally:
+            os.close(dfd)
+
+
+def write_file(path, write, binary=False, files=None):
+    """
+    Write ``path`` atomically with ``write(fh)``; record the outcome in ``files``.
+
+    ``files`` (a dict, by file name) gets ``{'status': 'written', 'bytes': n}`` or
+    ``{'status': 'failed', 'error': ...}``; on failure a stale ``path`` from an earlier
+    run is removed, and the :class:`OutputError` is raised only when ``files`` is None.
+    Returns True when written.
+    """
+    path = Path(path)
+    try:
+        with atomic_file(path, binary) as fh:
+            write(fh)
+    except OutputError as exc:
+        with contextlib.suppress(OSError):
+            path.unlink()
+        if files is None:
+            raise
+        files[path.name] = {'status': 'failed', 'error': exc.strerror, 'errno': exc.errno}
+        return False
+    if files is not None:
+        files[path.name] = {'status': 'written', 'bytes': path.stat().st_size}
+    return True
+
+
+def failed_files(files):
+    """Return the names of the files recorded as failed, in order."""
+    return [k for k, v in files.items() if v.get('status') != 'written']
+
+
+def _raise_failed(out, files, note):
+    bad = failed_files(files)
+    if bad:
+        first = files[bad[0]]
+        more = f' (and {len(bad) - 1} more: {", ".join(bad[1:])})' if len(bad) > 1 else ''
+        raise OutputError(first.get('errno') or errno.EIO, first['error'] + more,
+                          Path(out) / bad[0], note)
 
 
 def versions():
@@ -36,26 +136,54 @@ def versions():
             'platform': platform.platform()}
 
 
-def _write_csv(path, columns, rows):
+def _write_csv(path, columns, rows, files=None):
     """Write dict rows, in ``columns`` order."""
-    _write_rows(path, columns, ([row[c] for c in columns] for row in rows))
+    return _write_rows(path, columns, ([row[c] for c in columns] for row in rows), files)
 
 
-def _write_rows(path, columns, rows):
-    """Write sequence rows under a header; floats as repr (exact round trip)."""
-    with open(path, 'w', newline='') as fh:
+def _write_rows(path, columns, rows, files=None):
+    """Write sequence rows under a header, atomically; floats as repr (exact round trip)."""
+    def write(fh):
         w = csv.writer(fh)
         w.writerow(columns)
         for row in rows:
             w.writerow([_fmt(v) for v in row])
+    return write_file(path, write, files=files)
 
 
 def _fmt(v):
+    """Return a CSV cell: floats as repr, non-finite ones empty (never written as numbers)."""
     if isinstance(v, (float, np.floating)):
-        return repr(float(v))
+        return repr(float(v)) if math.isfinite(v) else ''
     if isinstance(v, np.integer):
         return int(v)
     return v
+
+
+def _int_or_blank(v):
+    return int(v) if np.isfinite(v) else ''
+
+
+def plain_json(v):
+    """Return ``v`` as strict-JSON data: numpy to Python, non-finite floats to None."""
+    if isinstance(v, dict):
+        return {str(k) if not isinstance(k, str) else k: plain_json(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple, np.ndarray)):
+        return [plain_json(x) for x in v]
+    if isinstance(v, (bool, np.bool_)):
+        return bool(v)
+    if isinstance(v, (int, np.integer)):
+        return int(v)
+    if isinstance(v, (float, np.floating)):
+        return float(v) if math.isfinite(v) else None
+    if v is None or isinstance(v, str):
+        return v
+    return str(v)
+
+
+def _write_json(path, data, files=None):
+    text = json.dumps(plain_json(data), indent=2, allow_nan=False)
+    return write_file(path, lambda fh: fh.write(text), files=files)
 
 
 def summary_rows(results):
@@ -65,7 +193,7 @@ def summary_rows(results):
             row = {'direction': r.direction, 'omega': w}
             for c in STAT_COLUMNS:
                 v = r.stats[c][i]
-                row[c] = int(v) if c in ('period', 'switches') else v
+                row[c] = _int_or_blank(v) if c in ('period', 'switches') else v
             yield row
 
 
@@ -90,61 +218,61 @@ def tables(results, jump_threshold=0.05):
     return events, jumps
 
 
-def save_result(out_dir, results, metadata):
+def save_result(out_dir, results, metadata, plots=False, title=''):
     """
-    Write the result pair and the CSV tables into ``out_dir``.
+    Write the result pair and the CSV tables (and the plots) into ``out_dir``.
 
     ``results`` maps direction to :class:`SweepResult`; ``metadata`` is a JSON-able dict
-    (configuration, model, settings...) stored with versions and a timestamp.
-    Returns the path of ``result.json``.
+    (configuration, model, settings...) stored with versions and a timestamp.  With
+    ``plots`` the sweep plots are drawn too (``title`` on top).  Every file is written
+    atomically; ``result.json`` comes last and records each file's status and the overall
+    ``status``.  Returns the path of ``result.json``; raises :class:`OutputError` naming
+    the first file that could not be written (after writing all the others it can).
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    files = {}
     arrays = {}
     for d, r in results.items():
         arrays[f'{d}_omega'] = r.omega
         arrays[f'{d}_poincare'] = r.poincare
         for c in STAT_COLUMNS:
             arrays[f'{d}_{c}'] = r.stats[c]
-    np.savez_compressed(out / 'result.npz', **arrays)
+    write_file(out / 'result.npz', lambda fh: np.savez_compressed(fh, **arrays), True, files)
+    _write_csv(out / 'summary.csv', SUMMARY_COLUMNS, summary_rows(results), files)
+    _write_csv(out / 'poincare.csv', POINCARE_COLUMNS, poincare_rows(results), files)
+    events, jumps = tables(results)
+    _write_csv(out / 'events.csv', EVENT_COLUMNS, events, files)
+    _write_csv(out / 'jumps.csv', JUMP_COLUMNS, jumps, files)
+    if plots:
+        from .plotting import save_sweep_plots
+        save_sweep_plots(results, out, title=title, files=files)
+    complete = all(r.status == 'complete' for r in results.values()) and not failed_files(
+        files)
     meta = dict(metadata)
     meta.update({
         'format': FORMAT,
         'created': datetime.datetime.now(datetime.timezone.utc).isoformat(timespec='seconds'),
         'versions': versions(),
         'command': sys.argv,
+        'status': 'complete' if complete else 'partial',
         'directions': {d: {'status': r.status, 'message': r.message,
                            'elapsed_s': r.elapsed_s, 'n_omega': int(r.omega.size)}
                        for d, r in results.items()},
         'arrays': 'result.npz',
+        'files': files,
     })
-    with open(out / 'result.json', 'w') as fh:
-        json.dump(meta, fh, indent=2, default=_json_default)
-    _write_csv(out / 'summary.csv', SUMMARY_COLUMNS, summary_rows(results))
-    _write_csv(out / 'poincare.csv', POINCARE_COLUMNS, poincare_rows(results))
-    events, jumps = tables(results)
-    _write_csv(out / 'events.csv', EVENT_COLUMNS, events)
-    _write_csv(out / 'jumps.csv', JUMP_COLUMNS, jumps)
+    _write_json(out / 'result.json', meta)
+    _raise_failed(out, files, 'result.json lists what was written (status partial)')
     return out / 'result.json'
-
-
-def _json_default(v):
-    if isinstance(v, dict):
-        return v
-    if isinstance(v, np.ndarray):
-        return v.tolist()
-    if isinstance(v, (np.floating, np.integer)):
-        return v.item()
-    if isinstance(v, Path):
-        return str(v)
-    raise TypeError(f'not JSON serializable: {type(v).__name__}')
 
 
 def load_result(path):
     """
     Read a result back: ``(results, metadata)``.
 
-    ``path`` is ``result.json``, ``result.npz`` or the folder holding them.
+    ``path`` is ``result.json``, ``result.npz`` or the folder holding them.  Anything that
+    is not a readable, consistent result raises :class:`ConfigError` naming the file.
     """
     p = Path(path)
     if p.is_dir():
@@ -152,26 +280,53 @@ def load_result(path):
     if p.suffix == '.npz':
         p = p.with_suffix('.json')
     try:
-        with open(p) as fh:
-            meta = json.load(fh)
+        with open(p, 'rb') as fh:
+            text = fh.read(MAX_RESULT_JSON_BYTES + 1)
     except OSError as exc:
         raise ConfigError(f'{path}: cannot read result metadata ({exc.strerror})') from None
-    except json.JSONDecodeError as exc:
-        raise ConfigError(f'{p}: not a result file ({exc})') from None
+    if len(text) > MAX_RESULT_JSON_BYTES:
+        raise ConfigError(f'{p}: larger than {MAX_RESULT_JSON_BYTES} bytes; not a result file')
+    try:
+        meta = json.loads(text)
+    except (ValueError, RecursionError) as exc:
+        what = ' '.join(str(exc).split()) if isinstance(exc, ValueError) else 'nested too deep'
+        raise ConfigError(f'{p}: not a result file ({what})') from None
     if not isinstance(meta, dict) or meta.get('format') != FORMAT:
         raise ConfigError(f'{p}: not a gear_dyn_ros sweep result (format '
                           f'{meta.get("format") if isinstance(meta, dict) else None!r}, '
                           f'expected {FORMAT!r})')
+    name = meta.get('arrays')
+    files = meta.get('files') if isinstance(meta.get('files'), dict) else {}
+    if not isinstance(name, str) or Path(name).name != name:
+        raise ConfigError(f'{p}: arrays: invalid value {name!r}; allowed: a file name')
+    info = files.get(name)
+    if isinstance(info, dict) and info.get('status') != 'written':
+        raise ConfigError(f'{p.parent / name}: was not written ({info.get("error")}); the '
+                          'result is partial, run the sweep again')
     try:
-        data = np.load(p.parent / meta['arrays'])
-    except (OSError, ValueError) as exc:
-        raise ConfigError(f'{p.parent / meta["arrays"]}: cannot read result arrays '
-                          f'({exc})') from None
+        with np.load(p.parent / name) as data:
+            arrays = {k: data[k] for k in data.files}
+    except (OSError, ValueError, EOFError, KeyError) as exc:
+        raise ConfigError(f'{p.parent / name}: cannot read result arrays '
+                          f'({" ".join(str(exc).split())})') from None
+    except Exception as exc:  # zipfile and zlib raise their own types
+        raise ConfigError(f'{p.parent / name}: cannot read result arrays '
+                          f'({type(exc).__name__}: {" ".join(str(exc).split())})') from None
     results = {}
-    for d, info in meta['directions'].items():
-        results[d] = SweepResult(d, data[f'{d}_omega'], data[f'{d}_poincare'],
-                                 {c: data[f'{d}_{c}'] for c in STAT_COLUMNS},
-                                 info['status'], info['message'], info['elapsed_s'])
+    try:
+        for d, info in meta['directions'].items():
+            omega = np.asarray(arrays[f'{d}_omega'], dtype=float)
+            poincare = np.asarray(arrays[f'{d}_poincare'], dtype=float)
+            stats = {c: np.asarray(arrays[f'{d}_{c}'], dtype=float) for c in STAT_COLUMNS}
+            n = omega.shape[0] if omega.ndim == 1 else -1
+            if (n < 0 or poincare.ndim != 3 or poincare.shape[0] != n
+                    or poincare.shape[2] != 2 or any(v.shape != (n,) for v in stats.values())):
+                raise ValueError(f'arrays of direction {d!r} have inconsistent shapes')
+            results[d] = SweepResult(str(d), omega, poincare, stats, str(info['status']),
+                                     str(info['message']), float(info['elapsed_s'] or 0.0))
+    except (KeyError, TypeError, ValueError, AttributeError) as exc:
+        raise ConfigError(f'{p}: not a consistent result ({type(exc).__name__}: '
+                          f'{" ".join(str(exc).split())[:200]})') from None
     return results, meta
 
 
@@ -181,45 +336,61 @@ def save_single_run(out_dir, samples, poincare, metadata, period_max=32, period_
 
     ``samples`` has ``tau, dte, dte_rate, contact, omega, samples_per_mesh`` (a
     :class:`~gear_dyn_ros.engine.Samples` or a bag step window) and optionally ``force``;
-    ``poincare`` defaults to every samples_per_mesh-th sample.  Returns the summary row.
+    ``poincare`` defaults to every samples_per_mesh-th sample.  Non-finite samples or
+    statistics raise :class:`ConfigError` before anything is written.  ``simulation.json``
+    is written last with each file's status.  Returns the summary row.
     """
     from .plotting import save_simulation_plots
     from .spectra import amplitude_spectrum
     from .summary import frequency_row
 
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     spm = getattr(samples, 'samples_per_mesh', None) or int(
         metadata.get('samples_per_mesh', 32))
-    row, points = frequency_row(samples.dte, samples.dte_rate, samples.contact,
-                                samples.omega, spm, period_max, period_tol)
+    with np.errstate(all='ignore'):
+        row, points = frequency_row(samples.dte, samples.dte_rate, samples.contact,
+                                    samples.omega, spm, period_max, period_tol)
     poincare = points if poincare is None else poincare
     force = getattr(samples, 'force', None)
+    bad = non_finite(row, poincare)
+    series = {'tau': samples.tau, 'dte': samples.dte, 'dte_rate': samples.dte_rate,
+              'mesh_force': force if force is not None else ()}
+    bad += [k for k, v in series.items() if not np.all(np.isfinite(np.asarray(v, float)))]
+    if bad:
+        raise ConfigError(f'omega = {samples.omega:.6g}: non-finite {", ".join(bad)} (the '
+                          'response left float range); nothing written')
+    out.mkdir(parents=True, exist_ok=True)
+    files = {}
     columns = ['tau', 'dte', 'dte_rate', 'contact']
     if force is not None:
         columns.append('mesh_force')
     series = [samples.tau, samples.dte, samples.dte_rate, samples.contact.astype(int)]
     _write_rows(out / 'time_history.csv', columns,
-                zip(*(series + ([force] if force is not None else []))))
+                zip(*(series + ([force] if force is not None else []))), files)
     _write_rows(out / 'poincare.csv', ['index', 'dte', 'dte_rate'],
-                ((i, p[0], p[1]) for i, p in enumerate(poincare)))
+                ((i, p[0], p[1]) for i, p in enumerate(poincare)), files)
     freq, order, amp = amplitude_spectrum(samples.tau, samples.dte, samples.omega)
     _write_rows(out / 'spectrum.csv', ['frequency', 'order', 'amplitude'],
-                zip(freq, order, amp))
-    meta = dict(metadata, omega=samples.omega, summary=row, versions=versions())
-    with open(out / 'simulation.json', 'w') as fh:
-        json.dump(meta, fh, indent=2, default=_json_default)
-    save_simulation_plots(samples, poincare, order, amp, out)
+                zip(freq, order, amp), files)
+    save_simulation_plots(samples, poincare, order, amp, out, files=files)
+    meta = dict(metadata, omega=samples.omega, summary=row, versions=versions(),
+                status='partial' if failed_files(files) else 'complete', files=files)
+    _write_json(out / 'simulation.json', meta)
+    _raise_failed(out, files, 'simulation.json lists what was written (status partial)')
     return row
 
 
 def save_ramp(out_dir, ramp, metadata):
     """Write a ramp's Poincare points (CSV) and order map (npz + JSON metadata)."""
     out = Path(out_dir)
+    files = {}
     _write_rows(out / 'ramp_poincare.csv', ['time', 'omega', 'dte'],
-                zip(ramp['time'], ramp['omega'], ramp['dte']))
-    np.savez_compressed(out / 'order_map.npz', omega=ramp['map_omega'],
-                        orders=ramp['orders'], amplitude=ramp['amplitude'])
-    with open(out / 'ramp.json', 'w') as fh:
-        json.dump(dict(metadata, versions=versions()), fh, indent=2, default=_json_default)
+                zip(ramp['time'], ramp['omega'], ramp['dte']), files)
+    write_file(out / 'order_map.npz', lambda fh: np.savez_compressed(
+        fh, omega=ramp['map_omega'], orders=ramp['orders'], amplitude=ramp['amplitude']),
+        True, files)
+    _write_json(out / 'ramp.json', dict(metadata, versions=versions(), files=files,
+                                        status='partial' if failed_files(files)
+                                        else 'complete'))
+    _raise_failed(out, files, 'ramp.json lists what was written (status partial)')
     return [out / 'ramp_poincare.csv', out / 'order_map.npz']

@@ -4,7 +4,10 @@ Up and down frequency sweeps with continuation, run in parallel processes.
 Each frequency starts from the end state of the previous one (the first from the static
 equilibrium), integrates ``transient`` mesh periods without recording and ``record`` mesh
 periods recording the Poincare points and the statistics of lambda bar.  Sweeping the same
-range up and down follows the coexisting branches from both sides (hysteresis).
+range up and down follows the coexisting branches from both sides (hysteresis).  A
+frequency whose state or any statistic is not finite (the solver's FloatingPointError, or
+an overflow in the statistics) stops that direction: status 'partial', the message names
+the frequency, the frequencies before it are kept.
 """
 
 from concurrent.futures import ProcessPoolExecutor
@@ -90,6 +93,9 @@ def run_sweep(model, omegas, direction='up', settings=None, samples_per_mesh=32,
     progress : callable called with 1 after each frequency, or None.
     keep_solver : also return the solver, at the end of the last frequency (to record
         more of the branch reached, e.g. a time history).
+
+    A non-finite state or statistic stops the sweep at that frequency with status
+    'partial' and a message ``stopped at omega = W: ...``; nothing non-finite is kept.
     """
     omegas = ordered(omegas, direction)
     opts = solver_options(settings or {})
@@ -110,11 +116,17 @@ def run_sweep(model, omegas, direction='up', settings=None, samples_per_mesh=32,
                 solver.set_omega(float(w))
             solver.skip(opts['transient'])
             samples = solver.step(n_mesh=rec)
-        except (FloatingPointError, ConfigError) as exc:
+            with np.errstate(all='ignore'):
+                row, points = frequency_row(samples.dte, samples.dte_rate, samples.contact,
+                                            float(w), samples_per_mesh, opts['period_max'],
+                                            opts['period_tol'])
+            bad = non_finite(row, points)
+            if bad:
+                raise FloatingPointError(f'non-finite {", ".join(bad)} (the response '
+                                         'overflows float range)')
+        except (FloatingPointError, OverflowError, ZeroDivisionError, ConfigError) as exc:
             status, message = 'partial', f'stopped at omega = {w:.6g}: {exc}'
             break
-        row, points = frequency_row(samples.dte, samples.dte_rate, samples.contact, float(w),
-                                    samples_per_mesh, opts['period_max'], opts['period_tol'])
         poincare[i, :points.shape[0]] = points
         for c in STAT_COLUMNS:
             stats[c][i] = row[c]
@@ -125,6 +137,14 @@ def run_sweep(model, omegas, direction='up', settings=None, samples_per_mesh=32,
                          {c: v[:done] for c, v in stats.items()}, status, message,
                          time.perf_counter() - t0, label)
     return (result, solver) if keep_solver else result
+
+
+def non_finite(row, points=None):
+    """Return the names of the statistics in ``row`` (and 'poincare') that are not finite."""
+    bad = [c for c in STAT_COLUMNS if not np.isfinite(row[c])]
+    if points is not None and not np.all(np.isfinite(points)):
+        bad.append('poincare')
+    return bad
 
 
 _QUEUE = None
