@@ -17,4 +17,5 @@
     publish_clock: true
     record:
       path: ''                     # MCAP bag to write; empty: no recording
+      overwrite: false             # true: replace an existing bag at path
       flush_period: 1.0            # s of wall time between chunk flushes

@@ -9,13 +9,25 @@ mcap_ros2 (rclpy's serializer pads some messages, which strict readers reject).
 
 :class:`BagWriter` finishes a chunk and flushes the file at least every ``flush_period``
 seconds of wall time, so a killed process loses at most about that much.
+
+Write failures (full disk, file-size limit, a device such as ``/dev/full``, a directory as
+the path) do not leave a half-written file open.  The first error ends the bag: the file
+is cut back to the end of a complete flush (the last one, or an earlier one if the summary
+does not fit there) and closed properly there (rosbag2 record, summary, statistics), so
+at most about two flush periods are lost; where even that fails (nothing can be written)
+the file is cut back to the last flush and its handle closed, and nothing more is written.
+The method that met the error raises :class:`BagError` with the reason and what was kept;
+the writer is closed from then on.
 """
 
 import array
+import copy
+import errno
 import json
 import os
 from pathlib import Path
 import re
+import stat
 import struct
 import sys
 import time
@@ -157,6 +169,86 @@ def message_fields(msg):
     return msg
 
 
+class BagError(Exception):
+    """Writing a bag failed; the message says why and what the file holds now."""
+
+
+class _Sink:
+    """
+    The binary stream mcap's Writer writes to: write, tell, flush over a file descriptor.
+
+    Bytes are buffered (large writes go straight through) and written with ``os.write``, so
+    that after an error the buffer can be dropped and the file cut back to a known offset,
+    which a buffered Python file does not allow.
+    """
+
+    DIRECT = 1 << 16
+
+    def __init__(self, fd):
+        self.fd = fd
+        self.pos = 0
+        self.on_disk = 0
+        self._buf = bytearray()
+
+    def write(self, data):
+        self.pos += len(data)
+        if len(data) >= self.DIRECT:
+            self.flush()
+            self._write_all(data)
+        else:
+            self._buf += data
+            if len(self._buf) >= self.DIRECT:
+                self.flush()
+        return len(data)
+
+    def tell(self):
+        return self.pos
+
+    def flush(self):
+        if self._buf:
+            try:
+                self._write_all(self._buf)
+            finally:
+                self._buf.clear()
+
+    def _write_all(self, data):
+        with memoryview(data) as view:
+            done = 0
+            while done < len(view):
+                n = os.write(self.fd, view[done:])
+                if n <= 0:
+                    raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+                done += n
+                self.on_disk += n
+
+    def cut(self, offset):
+        """Drop the buffer and truncate the file to ``offset``; the next write goes there."""
+        self._buf.clear()
+        os.ftruncate(self.fd, offset)
+        os.lseek(self.fd, offset, os.SEEK_SET)
+        self.pos = self.on_disk = offset
+
+    def size(self):
+        """Bytes in the file (its size for a regular file, else the bytes written)."""
+        try:
+            st = os.fstat(self.fd)
+        except OSError:
+            return self.on_disk
+        return st.st_size if stat.S_ISREG(st.st_mode) else self.on_disk
+
+    def close(self):
+        if self.fd is not None:
+            fd, self.fd = self.fd, None
+            os.close(fd)
+
+
+def _reason(exc):
+    """Short text of an exception: the OS error text without the path, else the message."""
+    if isinstance(exc, OSError) and exc.strerror:
+        return exc.strerror
+    return f'{type(exc).__name__}: {exc}'
+
+
 class BagWriter:
     """
     Write a ROS 2-compatible MCAP bag from dict messages.
@@ -167,57 +259,208 @@ class BagWriter:
     metadata : {name: {key: str}} MCAP metadata records (e.g. the model configuration).
     flush_period : wall seconds between forced chunk flushes.
     chunk_size : bytes after which a chunk is finished anyway.
+    overwrite : replace an existing file (else :class:`BagError` if ``path`` exists).
+
+    ``messages`` and ``bytes`` (message data) count what the bag holds; after a failure
+    they are those of the file as it was closed.  ``error`` is None or the reason of the
+    failure, ``kept`` says what the file holds then.
     """
 
-    def __init__(self, path, metadata=None, flush_period=1.0, chunk_size=4 * 1024 * 1024):
+    CHECKPOINTS = 3
+    MAX_LOSS = 1 << 20
+
+    def __init__(self, path, metadata=None, flush_period=1.0, chunk_size=4 * 1024 * 1024,
+                 overwrite=True):
         self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._fh = open(self.path, 'wb')
-        self._writer = Writer(self._fh, compression=CompressionType.NONE,
-                              chunk_size=chunk_size)
-        self._writer.start(profile='ros2', library='gear_dyn_ros')
-        self._schemas = {}
-        self._encoders = {}
-        self._channels = {}
-        self._topics = {}
-        self._sequence = 0
         self.flush_period = flush_period
-        self._last_flush = time.monotonic()
         self.messages = 0
         self.bytes = 0
         self.first_ns = None
         self.last_ns = None
         self.closed = False
-        for name, data in (metadata or {}).items():
-            self._writer.add_metadata(name, {k: str(v) for k, v in data.items()})
+        self.error = None
+        self.kept = ''
+        self.file_bytes = 0
+        self._last_flush = time.monotonic()
+        self._schemas = {}
+        self._encoders = {}
+        self._channels = {}
+        self._topics = {}
+        self._sequence = 0
+        self._checkpoints = []
+        self._sink = None
+        # O_NONBLOCK only for the open: a FIFO without a reader fails (ENXIO) instead of
+        # blocking the caller until one comes.
+        flags = (os.O_WRONLY | os.O_CREAT | os.O_NONBLOCK
+                 | (os.O_TRUNC if overwrite else os.O_EXCL))
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._sink = _Sink(os.open(self.path, flags, 0o666))
+            os.set_blocking(self._sink.fd, True)
+            self._writer = Writer(self._sink, compression=CompressionType.NONE,
+                                  chunk_size=chunk_size)
+            self._writer.start(profile='ros2', library='gear_dyn_ros')
+            for name, data in (metadata or {}).items():
+                self._writer.add_metadata(name, {k: str(v) for k, v in data.items()})
+            self.flush()
+        except BagError:
+            raise
+        except Exception as exc:  # noqa: B902 - whatever it was, the file must not stay open
+            self.closed = True
+            self.error = _reason(exc)
+            if self._sink is not None:
+                self._sink.close()
+                self.kept = 'nothing usable (the header could not be written)'
+            else:
+                self.kept = 'nothing (not opened)'
+            raise BagError(f'cannot open {self.path}: {self.error}') from None
 
+    # -- failure handling ---------------------------------------------------------------
+    def _checkpoint(self):
+        """Remember the state after a complete flush, to close the bag there after an error."""
+        w = self._writer
+        try:
+            state = {'offset': self._sink.pos, 'chunks': len(w._Writer__chunk_indices),
+                     'metadata': len(w._Writer__metadata_indexes),
+                     'statistics': copy.deepcopy(w._Writer__statistics)}
+        except AttributeError:  # another mcap version: no closing after an error
+            return
+        state.update(messages=self.messages, bytes=self.bytes, first_ns=self.first_ns,
+                     last_ns=self.last_ns, sequence=self._sequence,
+                     counts={t: i['count'] for t, i in self._topics.items()})
+        self._checkpoints.append(state)
+        self._thin_checkpoints()
+
+    def _thin_checkpoints(self):
+        """
+        Keep the newest checkpoints and a ladder of older ones, ever further apart.
+
+        Older checkpoints are kept one per band of distance from the newest (under 16 KiB,
+        then bands doubling in width): the oldest in each band, so that each band is
+        refilled from the younger ones as the file grows.  A summary of any size thus finds
+        a checkpoint not much further back than it needs, and the list stays short.
+        """
+        cps = self._checkpoints
+        newest = cps[-1]['offset']
+        keep, bands = [], set()
+        for state in cps[:-self.CHECKPOINTS]:
+            band = max(0, (newest - state['offset']) // (16 * 1024)).bit_length()
+            if band not in bands:
+                bands.add(band)
+                keep.append(state)
+        self._checkpoints = keep + cps[-self.CHECKPOINTS:]
+
+    def _restore(self, state):
+        """Cut the file and the writer back to a checkpoint."""
+        self._sink.cut(state['offset'])
+        w = self._writer
+        w._Writer__chunk_indices = w._Writer__chunk_indices[:state['chunks']]
+        w._Writer__metadata_indexes = w._Writer__metadata_indexes[:state['metadata']]
+        w._Writer__statistics = copy.deepcopy(state['statistics'])
+        w._Writer__summary_offsets = []
+        w._Writer__chunk_builder.reset()
+        w._Writer__record_builder.end()
+        self.messages, self.bytes = state['messages'], state['bytes']
+        self.first_ns, self.last_ns = state['first_ns'], state['last_ns']
+        self._sequence = state['sequence']
+        for topic, info in self._topics.items():
+            info['count'] = state['counts'].get(topic, 0)
+
+    def _fail(self, exc, intact=False):
+        """
+        End the bag after an error and raise :class:`BagError`.
+
+        ``intact``: the error left the writer consistent (a message that could not be
+        encoded), so the bag is closed with everything written so far; otherwise it is cut
+        back to the newest checkpoint (complete flush) after which the summary fits, going
+        back no more than max(1 MiB, 10 %) of the file; failing that, to the newest
+        checkpoint without a summary (or just closed, where the file cannot be cut).
+        """
+        self.error = _reason(exc)
+        done = False
+        if intact:
+            try:
+                self._finish()
+                done = True
+                self.kept = f'closed with everything written ({self.messages} messages)'
+            except Exception:  # noqa: B902 - then as after a write error
+                pass
+        newest = self._checkpoints[-1]['offset'] if self._checkpoints else 0
+        for state in reversed(self._checkpoints if not done else []):
+            if newest - state['offset'] > max(self.MAX_LOSS, newest // 10):
+                break
+            try:
+                self._restore(state)
+                self._finish()
+            except Exception:  # noqa: B902 - try an earlier checkpoint
+                continue
+            done = True
+            self.kept = (f'closed properly at a complete flush ({self.messages} messages, '
+                         'summary written)')
+            break
+        if not done:
+            try:
+                self._restore(self._checkpoints[-1])
+                self.kept = (f'cut back to the last flush ({self.messages} messages) without '
+                             'a summary; gear-dyn bag reindex can complete it')
+            except Exception:  # noqa: B902 - the file cannot be cut: leave it as it is
+                self.kept = ('nothing written, file handle closed' if not self._sink.on_disk
+                             else 'file handle closed; the file may end in a torn record')
+        self._close_file()
+        raise BagError(f'{self.error} writing {self.path}; {self.kept}') from None
+
+    def _close_file(self):
+        self.file_bytes = self._sink.size()
+        self._sink.close()
+        self.closed = True
+
+    def _check_open(self):
+        if self.closed:
+            raise BagError(f'{self.path} is closed'
+                           + (f' after an error: {self.error}' if self.error else ''))
+
+    # -- writing ------------------------------------------------------------------------
     def add_topic(self, topic, msg_type, qos='sensor'):
         """Register a topic of type ``pkg/msg/Type``; returns its channel id."""
+        self._check_open()
         if topic in self._channels:
             return self._channels[topic]
-        if msg_type not in self._schemas:
-            text = message_definition(msg_type)
-            self._schemas[msg_type] = self._writer.register_schema(
-                name=msg_type, encoding='ros2msg', data=text.encode())
-            self._encoders[msg_type] = serialize_dynamic(msg_type, text)[msg_type]
-        cid = self._writer.register_channel(
-            topic=topic, message_encoding='cdr', schema_id=self._schemas[msg_type],
-            metadata={'offered_qos_profiles': QOS[qos], 'topic_type_hash': type_hash(msg_type)})
+        try:
+            if msg_type not in self._schemas:
+                text = message_definition(msg_type)
+                encoder = serialize_dynamic(msg_type, text)[msg_type]
+                self._schemas[msg_type] = self._writer.register_schema(
+                    name=msg_type, encoding='ros2msg', data=text.encode())
+                self._encoders[msg_type] = encoder
+            cid = self._writer.register_channel(
+                topic=topic, message_encoding='cdr', schema_id=self._schemas[msg_type],
+                metadata={'offered_qos_profiles': QOS[qos],
+                          'topic_type_hash': type_hash(msg_type)})
+        except Exception as exc:  # noqa: B902 - a registration touches no file before a flush
+            self._fail(exc, intact=not isinstance(exc, OSError))
         self._channels[topic] = cid
         self._topics[topic] = {'type': msg_type, 'count': 0, 'qos': qos}
         return cid
 
     def write(self, topic, message, log_time_ns):
         """Encode and write one message (a dict) with the given log time in ns."""
-        self.write_raw(topic, self._encoders[self._topics[topic]['type']](message),
-                       log_time_ns)
+        self._check_open()
+        try:
+            data = self._encoders[self._topics[topic]['type']](message)
+        except Exception as exc:  # noqa: B902 - the encoder raises many kinds
+            self._fail(exc, intact=True)
+        self.write_raw(topic, data, log_time_ns)
 
     def write_raw(self, topic, data, log_time_ns):
         """Write one message already serialized to exact CDR bytes."""
-        info = self._topics[topic]
-        self._writer.add_message(channel_id=self._channels[topic], log_time=int(log_time_ns),
-                                 data=data, publish_time=int(log_time_ns),
-                                 sequence=self._sequence)
+        self._check_open()
+        try:
+            info = self._topics[topic]
+            self._writer.add_message(channel_id=self._channels[topic],
+                                     log_time=int(log_time_ns), data=data,
+                                     publish_time=int(log_time_ns), sequence=self._sequence)
+        except Exception as exc:  # noqa: B902 - an OSError, or a bad argument
+            self._fail(exc, intact=not isinstance(exc, OSError))
         self._sequence += 1
         info['count'] += 1
         self.messages += 1
@@ -230,9 +473,19 @@ class BagWriter:
             self.flush()
 
     def flush(self):
-        """Finish the chunk in progress and flush the file to the OS."""
-        self._writer.flush()
+        """Finish the chunk in progress and write everything to the file."""
+        self._check_open()
+        try:
+            self._writer.flush()
+        except Exception as exc:  # noqa: B902 - the file could not take it
+            self._fail(exc)
         self._last_flush = time.monotonic()
+        self._checkpoint()
+
+    @property
+    def size(self):
+        """Return the bytes in the file (including what is still buffered while open)."""
+        return self.file_bytes if self.closed else self._sink.pos
 
     def _rosbag2_metadata(self):
         start = self.first_ns or 0
@@ -257,11 +510,18 @@ class BagWriter:
                   '  ros_distro: jazzy']
         return '\n'.join(lines) + '\n'
 
+    def _finish(self):
+        self._writer.add_metadata('rosbag2', {'serialized_metadata': self._rosbag2_metadata()})
+        self._writer.finish()
+        self._sink.flush()
+
     def close(self):
         """Write the rosbag2 metadata record, summary and footer; close the file."""
         if self.closed:
             return
-        self._writer.add_metadata('rosbag2', {'serialized_metadata': self._rosbag2_metadata()})
-        self._writer.finish()
-        self._fh.close()
-        self.closed = True
+        try:
+            self._finish()
+        except Exception as exc:  # noqa: B902 - e.g. the disk filled up
+            self._fail(exc)
+        self.kept = f'closed ({self.messages} messages)'
+        self._close_file()

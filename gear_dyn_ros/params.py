@@ -184,8 +184,10 @@ NODE = _table(
               high=1e7, read_only=True, default=537.12),
     ParamSpec('max_speed_rate', 'float', 'rpm/s', 'Largest change of pinion speed per '
               'simulated second', default=5000.0, low=0.0, low_open=True),
-    ParamSpec('min_speed_rpm', 'float', 'rpm', 'Smallest |speed| accepted; a reversal jumps '
-              'from +min to -min', default=10.0, low=0.0, low_open=True, read_only=True),
+    ParamSpec('min_speed_rpm', 'float', 'rpm', 'Smallest non-zero |speed| a command may ask '
+              'for (0 rpm, standstill, is always accepted); > 0: a reversal jumps from +min to '
+              '-min, 0.0: reversals ramp through standstill', default=10.0, low=0.0,
+              read_only=True),
     ParamSpec('max_speed_rpm', 'float', 'rpm', 'Largest |speed| accepted', default=60000.0,
               low=0.0, low_open=True, read_only=True),
     ParamSpec('max_torque_nm', 'float', 'N m', 'Largest torque accepted', default=5000.0,
@@ -196,8 +198,10 @@ NODE = _table(
               'is 0.0', default=0.2, low=1e-4, high=10.0),
     ParamSpec('publish_clock', 'bool', '', 'Publish /clock (simulated time, ~100 Hz)',
               default=True, read_only=True),
-    ParamSpec('record.path', 'str', '', 'MCAP bag to write; empty: no recording',
-              default='', read_only=True),
+    ParamSpec('record.path', 'str', '', 'MCAP bag to write; empty: no recording. Settable '
+              'while not recording, then ~/start_recording', default=''),
+    ParamSpec('record.overwrite', 'bool', '', 'Replace an existing record.path (false: '
+              'refused, exit status 2 at start)', default=False),
     ParamSpec('record.flush_period', 'float', 's', 'Wall seconds between bag chunk flushes',
               default=1.0, low=0.05, high=60.0, read_only=True),
 )

@@ -160,7 +160,7 @@ def test_parameters_valid_take_effect_invalid_are_rejected_with_reason(
         result = set_params(node, ex, [Parameter(name, value=value)])[0]
         assert not result.successful
         assert reason in result.reason, result.reason
-    assert wait_diag(ex, streams, lambda v: v['rejected_parameters'] == '3')
+    assert wait_diag(ex, streams, lambda v: v['rejected_parameters'] == '4')
 
 
 def reset_expectation(gear_file, rpm, torque, samples_per_mesh=32):

@@ -4,9 +4,37 @@
 A steady wall timer drives :class:`gear_dyn_ros.realtime.RealtimeSimulation`: each tick
 advances simulated time by the measured wall time x ``real_time_factor`` in one kernel
 call and publishes every sample of that interval, batched, stamped in simulated time.
+
+``use_sim_time``: accepted, at start and at run time, and it changes nothing of the
+simulation.  This node is the source of simulated time, so its timers run on the steady
+clock whatever ``use_sim_time`` says (rclpy timers on the node's clock would follow a
+``/clock`` that only this node publishes, or nobody: they would stop).  Every output is
+stamped in simulated time anyway; ``use_sim_time`` only switches the node's ROS clock (log
+and parameter-event stamps) to ``/clock``.
+
+Recording: ``record.path`` at start, or set at run time and then ``~/start_recording``
+(std_srvs/Trigger; ``record.path`` is a parameter rather than a request field because no
+standard service type on PyPI carries a string request, and a parameter shows the path with
+``ros2 param get``); ``~/stop_recording`` (std_srvs/Trigger) closes the bag.  An existing
+``record.path`` is refused (at start: exit status 2) unless ``record.overwrite`` is true;
+``record.path`` cannot change while recording.  A recording that fails (disk full, file-size
+limit, a directory or a device as the path) ends with one error line in the log, ERROR in
+``/diagnostics`` with the reason and ``failed`` on ``~/recording``; the bag is closed as well
+as it can be (see :mod:`gear_dyn_ros.bag`) and the simulation goes on.  ``~/recording``
+(std_msgs/String, JSON ``{state, path, bytes, messages, reason, time}``, reliable,
+transient_local, depth 1) gives the state (``recording``, ``stopped``, ``failed``) at every
+change and once a second while recording; ``~/stop_recording`` after a failure acknowledges
+it (state ``stopped``).
+
+Commands are recorded (``~/cmd`` in the bag) only when accepted; a refused command is
+counted in ``/diagnostics`` and logged (throttled) with its length and first values only.
+Parameter sets refused by rclpy itself (wrong type, read-only, undeclared) count in
+``rejected_parameters`` like those refused by the node's own checks; an empty parameter
+name is refused.
 """
 
 import json
+import os
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -14,10 +42,13 @@ import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor
 from rcl_interfaces.msg import SetParametersResult
 import rclpy
+from rclpy.clock import Clock as RclpyClock, ClockType
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
+from rclpy.exceptions import ParameterNotDeclaredException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
+from rclpy.qos import (DurabilityPolicy, qos_profile_sensor_data, QoSProfile,
+                       ReliabilityPolicy)
 from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -37,6 +68,10 @@ STREAM_KEYS = tuple(key for _, key in STREAMS)
 QUIET_PUB = {'event_callbacks': PublisherEventCallbacks(use_default_callbacks=False)}
 QUIET_SUB = {'event_callbacks': SubscriptionEventCallbacks(use_default_callbacks=False)}
 MAX_TICK_S = 0.25
+LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+SHOWN_VALUES = 4
+MAX_TEXT = 300
 
 
 def descriptor(spec):
@@ -56,6 +91,19 @@ def stamp(t):
     return ns // 1_000_000_000, ns % 1_000_000_000
 
 
+def short(text, limit=MAX_TEXT):
+    """Return ``text`` cut to ``limit`` characters (with a note of how much was cut)."""
+    text = str(text)
+    return text if len(text) <= limit else f'{text[:limit]}... ({len(text)} characters)'
+
+
+def command_summary(data):
+    """Length and first values of a command, for a log line of bounded size."""
+    head = ', '.join(repr(float(v)) for v in data[:SHOWN_VALUES])
+    more = ', ...' if len(data) > SHOWN_VALUES else ''
+    return f'{len(data)} values: [{head}{more}]'
+
+
 class SimNode(Node):
     """The ROS face of :class:`RealtimeSimulation`."""
 
@@ -67,6 +115,8 @@ class SimNode(Node):
         for name, spec in NODE.items():
             p[name] = spec.validate(p[name])
         self.params = p
+        if p['record.path'] and os.path.lexists(p['record.path']) and not p['record.overwrite']:
+            raise ConfigError(self.exists_reason(p['record.path']))
         cfg = load_config(p['gear_pair'])
         changes = {}
         if p['backlash'] > 0:
@@ -92,6 +142,7 @@ class SimNode(Node):
                           if p['publish_clock'] else None)
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10, **QUIET_PUB)
         self.events_pub = self.create_publisher(String, '~/parameter_changes', 10, **QUIET_PUB)
+        self.recording_pub = self.create_publisher(String, '~/recording', LATCHED, **QUIET_PUB)
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         self.create_subscription(Float64MultiArray, '~/cmd', self.on_cmd, reliable,
                                  **QUIET_SUB)
@@ -100,6 +151,8 @@ class SimNode(Node):
                                  **QUIET_SUB)
         self.create_service(Trigger, '~/reset', self.on_reset)
         self.create_service(SetBool, '~/pause', self.on_pause)
+        self.create_service(Trigger, '~/start_recording', self.on_start_recording)
+        self.create_service(Trigger, '~/stop_recording', self.on_stop_recording)
         self.add_on_set_parameters_callback(self.on_set_parameters)
 
         self.paused = False
@@ -107,9 +160,12 @@ class SimNode(Node):
         self.rejected_parameters = 0
         self.overruns = 0
         self.ticks = 0
-        self._last_warn = 0.0
+        self._throttle = {}
         self._window = {'wall': 0.0, 'sim': 0.0, 'counts': np.zeros(3), 'busy': 0.0}
         self.recorder = None
+        self.rec_state = 'stopped'
+        self.rec_path = ''
+        self.rec_reason = ''
         self.topic_names = {key: self.resolve_topic_name(f'~/{topic}')
                             for topic, key in STREAMS}
         self.topic_names.update({'joint': self.resolve_topic_name('~/joint_states'),
@@ -118,77 +174,226 @@ class SimNode(Node):
                                  'events': self.resolve_topic_name('~/parameter_changes'),
                                  'config': self.resolve_topic_name('~/model_config')})
         if p['record.path']:
-            self.start_recorder(p['record.path'], p['record.flush_period'])
+            self.start_recording()
+        else:
+            self.publish_recording_state()
         self._last_clock = 0.0
         self._last_diag = time.monotonic()
         self._last_tick = time.monotonic()
+        # The simulation is the source of simulated time: its timers never follow /clock
+        # (use_sim_time would stop them), they run on the steady clock.
+        self.steady = RclpyClock(clock_type=ClockType.STEADY_TIME)
         period = p['timer_period'] if p['real_time_factor'] > 0 else 0.0
-        self.timer = self.create_timer(period, self.tick)
-        self.create_timer(1.0, self.publish_diagnostics)
+        self.timer = self.create_timer(period, self.tick, clock=self.steady)
+        self.create_timer(1.0, self.publish_diagnostics, clock=self.steady)
         self.get_logger().info(
             f"running {cfg.get('name', p['gear_pair'])}: W = {self.sim.omega_ratio():.4f} at "
             f"{self.sim.speed} rpm, real_time_factor {p['real_time_factor']}")
 
     # -- recording ----------------------------------------------------------------------
-    def start_recorder(self, path, flush_period):
-        """Open the bag and write the model description as metadata and a topic."""
+    @staticmethod
+    def exists_reason(path):
+        return (f'record.path: {path} exists; set record.overwrite to true to replace it, '
+                'or choose another path')
+
+    def start_recording(self):
+        """
+        Open a bag at ``record.path`` and write the model description; (success, message).
+
+        Refused (nothing changes) while recording, without a path, or when the path exists
+        and ``record.overwrite`` is false.  A bag that cannot be opened fails the recording.
+        """
+        path = self.params['record.path']
+        if self.rec_state == 'recording':
+            return False, (f'already recording to {self.rec_path}; call ~/stop_recording '
+                           'first')
+        if not path:
+            return False, ('record.path is empty: set the parameter record.path to the bag '
+                           'file, then call ~/start_recording')
+        exists = os.path.lexists(path)
+        if exists and not self.params['record.overwrite']:
+            return False, self.exists_reason(path)
+        if exists:
+            self.get_logger().warning(f'overwriting {path} (record.overwrite is true)')
+        self.recorder, self.rec_path, self.rec_reason = None, path, ''
         desc = json.dumps(self.sim.describe(), default=float)
         meta = {'gear_dyn_ros': {'model': desc,
                                  'node_parameters': json.dumps(self.params),
                                  'topics': json.dumps(self.topic_names)}}
-        self.recorder = BagWriter(path, meta, flush_period)
-        for key in STREAM_KEYS:
-            self.recorder.add_topic(self.topic_names[key], 'std_msgs/msg/Float64MultiArray')
-        self.recorder.add_topic(self.topic_names['joint'], 'sensor_msgs/msg/JointState')
-        self.recorder.add_topic(self.topic_names['cmd'], 'std_msgs/msg/Float64MultiArray',
-                                'reliable')
-        self.recorder.add_topic(self.topic_names['events'], 'std_msgs/msg/String',
-                                'reliable')
-        self.recorder.add_topic(self.topic_names['annotations'], 'std_msgs/msg/String',
-                                'reliable')
-        self.recorder.add_topic(self.topic_names['config'], 'std_msgs/msg/String',
-                                'reliable')
-        if self.clock_pub is not None:
-            self.recorder.add_topic('/clock', 'rosgraph_msgs/msg/Clock', 'reliable')
-        self.recorder.write(self.topic_names['config'], {'data': desc}, 0)
+        try:
+            self.recorder = BagWriter(path, meta, self.params['record.flush_period'],
+                                      overwrite=self.params['record.overwrite'])
+            for key in STREAM_KEYS:
+                self.recorder.add_topic(self.topic_names[key], 'std_msgs/msg/Float64MultiArray')
+            self.recorder.add_topic(self.topic_names['joint'], 'sensor_msgs/msg/JointState')
+            self.recorder.add_topic(self.topic_names['cmd'], 'std_msgs/msg/Float64MultiArray',
+                                    'reliable')
+            for key in ('events', 'annotations', 'config'):
+                self.recorder.add_topic(self.topic_names[key], 'std_msgs/msg/String',
+                                        'reliable')
+            if self.clock_pub is not None:
+                self.recorder.add_topic('/clock', 'rosgraph_msgs/msg/Clock', 'reliable')
+            self.recorder.write(self.topic_names['config'], {'data': desc},
+                                int(round(self.sim.time * 1e9)))
+        except Exception as exc:  # noqa: B902 - a recording failure must not stop the node
+            self.recording_failed(exc)
+            return False, f'recording failed: {self.rec_reason}'
+        self.rec_state = 'recording'
+        self.publish_recording_state()
         self.get_logger().info(f'recording to {path}')
+        return True, f'recording to {path}'
+
+    def stop_recording(self):
+        """Close the bag (or acknowledge a failed recording); (success, message)."""
+        if self.rec_state == 'failed':
+            reason = self.rec_reason
+            self.rec_state, self.rec_reason = 'stopped', ''
+            self.publish_recording_state()
+            text = (f'recording of {self.rec_path} had ended early ({reason}); '
+                    'acknowledged, state stopped')
+            self.get_logger().info(text)
+            return True, text
+        if self.rec_state != 'recording':
+            return False, 'not recording'
+        try:
+            self.recorder.close()
+        except Exception as exc:  # noqa: B902 - e.g. no room for the summary
+            self.recording_failed(exc)
+            return False, f'recording failed: {self.rec_reason}'
+        self.rec_state = 'stopped'
+        self.publish_recording_state()
+        text = (f'bag closed: {self.recorder.path} ({self.recorder.messages} messages, '
+                f'{self.recorder.size} bytes)')
+        self.get_logger().info(text)
+        return True, text
+
+    def recording_failed(self, exc):
+        """Report a recording failure once (log, state, diagnostics) and go on without it."""
+        rec = self.recorder
+        if rec is not None and not rec.closed:
+            try:  # not a BagError: the writer did not close itself
+                rec.close()
+            except Exception:  # noqa: B902 - it is failing anyway
+                pass
+        self.rec_state = 'failed'
+        self.rec_reason = short(exc)
+        self.get_logger().error(f'recording failed: {self.rec_reason}; the simulation goes on')
+        self.publish_recording_state()
+
+    def recording_state(self):
+        rec = self.recorder
+        return {'state': self.rec_state, 'path': self.rec_path,
+                'bytes': rec.size if rec is not None else 0,
+                'messages': rec.messages if rec is not None else 0,
+                'reason': self.rec_reason, 'time': self.sim.clock}
+
+    def publish_recording_state(self):
+        self.recording_pub.publish(String(data=json.dumps(self.recording_state())))
 
     def record(self, key, msg, t):
-        if self.recorder is not None:
+        """Write an rclpy message to the bag, if recording; a failure ends the recording."""
+        if self.recorder is None or self.recorder.closed:
+            return
+        try:
             self.recorder.write(self.topic_names.get(key, key), message_fields(msg),
                                 int(round(t * 1e9)))
+        except Exception as exc:  # noqa: B902 - a recording failure must not stop the node
+            self.recording_failed(exc)
+
+    def record_fields(self, key, fields, t):
+        """Write a message given as plain data, if recording (an open bag)."""
+        if self.recorder is None or self.recorder.closed:
+            return
+        try:
+            self.recorder.write(self.topic_names.get(key, key), fields, int(round(t * 1e9)))
+        except Exception as exc:  # noqa: B902 - a recording failure must not stop the node
+            self.recording_failed(exc)
+
+    def on_start_recording(self, request, response):
+        response.success, response.message = self.start_recording()
+        return response
+
+    def on_stop_recording(self, request, response):
+        response.success, response.message = self.stop_recording()
+        return response
 
     # -- inputs -------------------------------------------------------------------------
-    def warn_throttled(self, text):
+    def warn_throttled(self, key, text, error=False):
+        """Log at most one line a second per ``key``, saying how many were left out."""
         now = time.monotonic()
-        if now - self._last_warn >= 1.0:
-            self.get_logger().warning(text)
-            self._last_warn = now
+        last, skipped = self._throttle.get(key, (-1e9, 0))
+        if now - last < 1.0:
+            self._throttle[key] = (last, skipped + 1)
+            return
+        if skipped:
+            text += f' ({skipped} more since the last such message)'
+        log = self.get_logger()
+        (log.error if error else log.warning)(text)
+        self._throttle[key] = (now, 0)
 
     def on_cmd(self, msg):
-        data = [float(v) for v in msg.data]
-        self.record('cmd', msg, self.sim.clock)
+        data = msg.data
+        n = len(data)
         try:
-            if len(data) == 2:
-                self.sim.command(data[0], data[1])
-            elif data and len(data) % 3 == 0:
-                self.sim.schedule([(data[i + 2], data[i], data[i + 1])
-                                   for i in range(0, len(data), 3)])
+            if n == 2:
+                self.sim.command(float(data[0]), float(data[1]))
+            elif n and n % 3 == 0:
+                values = [float(v) for v in data]
+                self.sim.schedule([(values[i + 2], values[i], values[i + 1])
+                                   for i in range(0, n, 3)])
             else:
-                raise ConfigError(f'cmd: {len(data)} values; expected 2 [pinion_speed_rpm, '
+                raise ConfigError(f'cmd: {n} values; expected 2 [pinion_speed_rpm, '
                                   'pinion_torque_Nm] or triples [rpm, torque, t_apply, ...]')
         except ConfigError as exc:
             self.rejected_commands += 1
-            self.warn_throttled(f'rejected command {data}: {exc}')
+            self.warn_throttled('cmd', f'rejected command ({command_summary(data)}): '
+                                f'{short(exc)}')
+            return
+        except Exception as exc:  # noqa: B902 - a bug must not stop the node; shown as one
+            self.rejected_commands += 1
+            self.warn_throttled('cmd', f'rejected command ({command_summary(data)}) after an '
+                                f'internal error: {type(exc).__name__}: {short(exc)}',
+                                error=True)
+            return
+        self.record('cmd', msg, self.sim.clock)
 
     def on_annotation(self, msg):
-        if self.recorder is not None:
-            self.recorder.write(self.topic_names['annotations'], {'data': msg.data},
-                                int(round(self.sim.clock * 1e9)))
+        self.record_fields('annotations', {'data': msg.data}, self.sim.clock)
+
+    def parameter_refused(self, params, reason):
+        """Count and log a refused parameter set (each: they come from operators, rarely)."""
+        self.rejected_parameters += 1
+        names = ', '.join(repr(p.name) for p in params)
+        self.get_logger().warning(f'refused parameter set {short(names, 100)}: '
+                                  f'{short(reason)}')
+
+    def set_parameters_atomically(self, parameter_list):
+        """
+        Set parameters (rclpy's method); every refusal is counted and logged.
+
+        rclpy refuses wrong types, read-only and undeclared parameters itself, before the
+        on-set callbacks run; the parameter services call this method, so counting here
+        sees those refusals as well as the node's own.
+        """
+        try:
+            result = super().set_parameters_atomically(parameter_list)
+        except ParameterNotDeclaredException as exc:
+            self.parameter_refused(parameter_list, f'not declared: {exc}')
+            raise
+        if not result.successful:
+            self.parameter_refused(parameter_list, result.reason)
+        return result
+
+    def set_parameters(self, parameter_list):
+        """Set parameters one at a time, each through :meth:`set_parameters_atomically`."""
+        return [self.set_parameters_atomically([param]) for param in parameter_list]
 
     def on_set_parameters(self, params):
         staged = []
         for param in params:
+            if not param.name:
+                return SetParametersResult(successful=False,
+                                           reason='a parameter name must not be empty')
             spec = NODE.get(param.name)
             if spec is None:
                 continue
@@ -199,13 +404,21 @@ class SimNode(Node):
                                       'give a value > 0 m')
                 if param.name == 'damping_ratio' and value < 0.0:
                     raise ConfigError('damping_ratio: invalid value; allowed: [0.0, 1.0)')
+                if param.name in ('backlash', 'damping_ratio'):
+                    # The physics limits (load, TE over b) on every flank and torque in use.
+                    value = self.sim.check_parameter(param.name, value)
+                if param.name == 'record.path' and self.rec_state == 'recording':
+                    raise ConfigError(f'record.path: cannot change while recording to '
+                                      f'{self.rec_path}; call ~/stop_recording first')
             except ConfigError as exc:
-                self.rejected_parameters += 1
                 return SetParametersResult(successful=False, reason=str(exc))
             staged.append((param.name, value))
         for name, value in staged:
-            if name in ('backlash', 'damping_ratio'):
-                self.sim.set_parameter(name, value)
+            if name in ('backlash', 'damping_ratio', 'max_speed_rate'):
+                if name == 'max_speed_rate':
+                    self.sim.max_speed_rate = value
+                else:
+                    self.sim.set_parameter(name, value)
                 event = {'time': self.sim.time, 'name': name, 'value': value}
                 self.get_logger().info(f'{name} = {value} from simulated t = '
                                        f'{self.sim.time:.6f} s')
@@ -213,6 +426,8 @@ class SimNode(Node):
                 self.events_pub.publish(msg)
                 self.record('events', msg, self.sim.time)
             elif name == 'real_time_factor':
+                # Time owed at the old pace is not owed at the new one.
+                self.sim.drop_lag()
                 self.set_rate(value)
             self.params[name] = value
         return SetParametersResult(successful=True)
@@ -223,7 +438,7 @@ class SimNode(Node):
         self.destroy_timer(self.timer)
         self.params['real_time_factor'] = rtf
         self.timer = self.create_timer(self.params['timer_period'] if rtf > 0 else 0.0,
-                                       self.tick)
+                                       self.tick, clock=self.steady)
 
     def on_reset(self, request, response):
         t = self.sim.reset()
@@ -251,10 +466,9 @@ class SimNode(Node):
         if rtf > 0 and wall > MAX_TICK_S:
             self.overruns += 1
             duration = MAX_TICK_S * rtf
-        if self.recorder is not None and self.sim.apply_pending():
-            self.recorder.write(self.topic_names['config'],
-                                {'data': json.dumps(self.sim.describe(), default=float)},
-                                int(round(self.sim.time * 1e9)))
+        if self.rec_state == 'recording' and self.sim.apply_pending():
+            self.record_fields('config', {'data': json.dumps(self.sim.describe(), default=float)},
+                               self.sim.time)
         out = self.sim.advance(duration)
         self.ticks += 1
         n = out.time.size
@@ -284,14 +498,18 @@ class SimNode(Node):
             clk.clock.sec, clk.clock.nanosec = stamp(self.sim.clock)
             outgoing.append((self.clock_pub, '/clock', serialize_message(clk),
                              int(round(self.sim.clock * 1e9)), clk))
-        if self.recorder is not None:
+        if self.rec_state == 'recording':
             # Exact CDR in the bag: the streams' bytes as they are, rclpy messages through
-            # the bag's encoder (serialize_message leaves padding bytes uninitialized).
-            for _, topic, raw, t_ns, msg in outgoing:
-                if msg is None:
-                    self.recorder.write_raw(topic, raw, t_ns)
-                else:
-                    self.recorder.write(topic, message_fields(msg), t_ns)
+            # the bag's encoder (serialize_message leaves padding bytes uninitialized).  A
+            # failure ends the recording, not the tick.
+            try:
+                for _, topic, raw, t_ns, msg in outgoing:
+                    if msg is None:
+                        self.recorder.write_raw(topic, raw, t_ns)
+                    else:
+                        self.recorder.write(topic, message_fields(msg), t_ns)
+            except Exception as exc:  # noqa: B902 - a recording failure must not stop the node
+                self.recording_failed(exc)
         for pub, _, raw, _, _ in outgoing:
             pub.publish(raw)
         busy = time.monotonic() - now
@@ -320,30 +538,73 @@ class SimNode(Node):
             'flank': self.sim.flank_name(), 'paused': self.paused,
             'frac_backside': counts[0] / total, 'frac_separation': counts[1] / total,
             'frac_drive': counts[2] / total,
-            'recorder': ('off' if self.recorder is None else
-                         f'{self.recorder.path} ({self.recorder.messages} messages)'),
+            'recorder': self.recorder_text(),
+            'lag_s': float(getattr(self.sim, 'lag_s', 0.0)),
         }
+        rec = self.recording_state()
+        values.update({'recording_state': rec['state'], 'recording_path': rec['path'],
+                       'recording_bytes': rec['bytes'], 'recording_messages': rec['messages'],
+                       'recording_error': rec['reason']})
         self._window = {'wall': 0.0, 'sim': 0.0, 'counts': np.zeros(3), 'busy': 0.0}
         rtf = self.params['real_time_factor']
-        lagging = rtf > 0 and values['achieved_real_time_factor'] < 0.9 * rtf
+        lagging = (rtf > 0 and not self.paused
+                   and values['achieved_real_time_factor'] < 0.9 * rtf)
+        level, texts = DiagnosticStatus.OK, []
+        if self.rec_state == 'failed':
+            level = DiagnosticStatus.ERROR
+            texts.append(f'recording failed: {self.rec_reason}')
+        if lagging:
+            level = max(level, DiagnosticStatus.WARN)
+            texts.append('cannot keep up with the real-time factor')
+        if not texts:
+            texts.append('paused' if self.paused else 'running')
         status = DiagnosticStatus(
-            level=DiagnosticStatus.WARN if lagging else DiagnosticStatus.OK,
-            name='gear_dyn_sim: simulation', hardware_id='gear_dyn_ros',
-            message=('cannot keep up with the real-time factor' if lagging else
-                     'paused' if self.paused else 'running'),
+            level=level, name='gear_dyn_sim: simulation', hardware_id='gear_dyn_ros',
+            message='; '.join(texts),
             values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
         arr = DiagnosticArray(status=[status])
         arr.header.stamp.sec, arr.header.stamp.nanosec = stamp(self.sim.clock)
         self.diag_pub.publish(arr)
+        if self.rec_state == 'recording':
+            self.publish_recording_state()
+
+    def recorder_text(self):
+        rec = self.recorder
+        if self.rec_state == 'failed':
+            return f'failed: {self.rec_reason}'
+        if rec is None:
+            return 'off'
+        text = f'{rec.path} ({rec.messages} messages)'
+        return text if self.rec_state == 'recording' else f'stopped: {text}'
 
     def close(self):
-        if self.recorder is not None:
-            self.recorder.close()
-            text = f'bag closed: {self.recorder.path} ({self.recorder.messages} messages)'
-            if self.context.ok():
-                self.get_logger().info(text)
-            else:
-                print(f'[gear_dyn_sim] {text}', flush=True)
+        """Close the bag at shutdown, or say how the recording ended."""
+        if self.rec_state == 'recording':
+            try:
+                self.recorder.close()
+                text = f'bag closed: {self.recorder.path} ({self.recorder.messages} messages)'
+            except Exception as exc:  # noqa: B902 - report, the process ends anyway
+                text = f'recording of {self.rec_path} ended early: {short(exc)}'
+            self.rec_state = 'stopped'
+        elif self.rec_state == 'failed':
+            text = f'recording of {self.rec_path} ended early: {self.rec_reason}'
+        else:
+            return
+        if self.context.ok():
+            self.get_logger().info(text)
+        else:
+            print(f'[gear_dyn_sim] {text}', flush=True)
+
+
+def interrupted(exc):
+    """Whether ``exc`` was caused by a KeyboardInterrupt (SIGINT)."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, KeyboardInterrupt):
+            return True
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return False
 
 
 def main(args=None):
@@ -363,6 +624,11 @@ def main(args=None):
     except ConfigError as exc:
         print(f'sim_node: error: {exc}', flush=True)
         raise SystemExit(2)
+    except Exception as exc:  # noqa: B902 - only an interrupted call is a shutdown
+        # SIGINT raises KeyboardInterrupt wherever the main thread is; inside a numba
+        # dispatcher it comes out as a SystemError caused by it.
+        if not interrupted(exc):
+            raise
     finally:
         if node is not None:
             node.close()
