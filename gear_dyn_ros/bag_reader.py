@@ -1,46 +1,90 @@
 """
-Read sim_node bags (bare ROS 2 MCAP files) without ROS, streaming, tolerant of damage.
+Read sim_node bags (bare ROS 2 MCAP files) without ROS: streaming, in log-time order, past damage.
 
-:func:`read_sim_bag` makes one pass over the file and returns a :class:`SimBagData`: the
-sample streams (time and value arrays, aligned on the DTE stream's times), the model
-configurations with their times, the annotations (sweep markers) and the commands.  A
-truncated or corrupt file is read up to the damage; ``damage`` then says where it ends.
-Sample streams are decoded straight from their CDR bytes with numpy, which also reads
-bags written by other writers (any labels, either byte order).
+:class:`SimBagStream` parses the file record by record with its own MCAP reader, so that one
+bad record costs only itself: a chunk is used only after its CRC has been checked, a record
+that does not parse is skipped by looking for the next intact chunk, and every region
+skipped (a corrupt chunk, garbage, a cut-off end, an undecodable message) is listed in
+``damaged`` with its byte range and the log-time range it lost (None where unknown).
+Messages go out in log-time order, within a reorder window of :data:`REORDER` messages
+(sim_node writes in time order, so for its bags the order is exact), as events: model
+configurations, annotations (any text), commands, and the sample streams aligned on the DTE
+stream's times in blocks of bounded size.  Memory does not grow with the bag's length.
+Sample streams are decoded straight from their CDR bytes with numpy, which also reads bags
+written by other writers (any labels, either byte order).
+
+:func:`read_sim_bag` gathers everything into one :class:`SimBagData` (small bags, tests).
 """
 
+from collections import deque, namedtuple
 from dataclasses import dataclass, field
+import heapq
 import json
+import math
+import os
+from pathlib import Path
+import re
 import struct
+import zlib
 
-from mcap.reader import NonSeekingReader
 import numpy as np
 
 from .params import ConfigError
 
+MAGIC = b'\x89MCAP0\r\n'
 STREAMS = ('dte', 'dte_rate', 'contact_state', 'mesh_force')
+#: Streams aligned on the DTE stream's sample times.
+ALIGNED = ('dte_rate', 'contact_state')
+KEYS = STREAMS + ('model_config', 'annotations', 'cmd')
+FLOAT_ARRAY = 'std_msgs/msg/Float64MultiArray'
+STRING = 'std_msgs/msg/String'
+EXPECTED = dict({k: FLOAT_ARRAY for k in STREAMS + ('cmd',)}, model_config=STRING,
+                annotations=STRING)
+#: Messages held back to put them in log-time order.
+REORDER = 64
+#: Samples per block of aligned samples (a block may be one message longer).
+BATCH = 1 << 14
+#: Samples the DTE stream may run ahead of a stream that stopped before it waits no more.
+LAG = 1 << 17
+#: Largest record read into memory (bytes).
+MAX_RECORD = 1 << 30
+#: Bytes read at a time while looking for the next intact record.
+SCAN = 1 << 22
+
+OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 1, 2, 3, 4, 5, 6
+OP_METADATA, OP_DATA_END = 0x0C, 0x0F
+SUMMARY_OPS = (OP_FOOTER, OP_SCHEMA, OP_CHANNEL, 0x08, 0x0A, 0x0B, 0x0D, 0x0E)
+
+Block = namedtuple('Block', 't dte rate contact')
+Block.__doc__ = 'Aligned samples: times (s), DTE (m), its rate (m/s), contact state (NaN: none).'
+Channel = namedtuple('Channel', 'topic schema encoding')
 
 
 def _align(pos, n):
     return pos + (-pos % n)
 
 
-def decode_float64_multiarray(data):
-    """Decode a std_msgs/Float64MultiArray CDR message into its float64 data array."""
+def _encapsulation(data):
     if len(data) < 8:
         raise ValueError('message too short')
-    kind = data[1]
-    if kind not in (0, 1):
-        raise ValueError(f'unsupported CDR encapsulation {data[:2].hex()}')
-    e = '<' if kind == 1 else '>'
+    if data[1] not in (0, 1):
+        raise ValueError(f'unsupported CDR encapsulation {bytes(data[:2]).hex()}')
+    return '<' if data[1] == 1 else '>'
+
+
+def decode_float64_multiarray(data):
+    """Decode a std_msgs/Float64MultiArray CDR message into its float64 data array."""
+    e = _encapsulation(data)
     body = memoryview(data)[4:]
-    pos = 0
-    (n_dims,) = struct.unpack_from(e + 'I', body, pos)
-    pos += 4
+    (n_dims,) = struct.unpack_from(e + 'I', body, 0)
+    if 4 + 12 * n_dims > len(body):
+        raise ValueError(f'layout of {n_dims} dimensions runs past the message')
+    pos = 4
     for _ in range(n_dims):
         (length,) = struct.unpack_from(e + 'I', body, pos)
-        pos = _align(pos + 4 + length, 4)
-        pos += 8
+        pos = _align(pos + 4 + length, 4) + 8
+        if pos > len(body):
+            raise ValueError('layout runs past the message')
     pos += 4
     (n,) = struct.unpack_from(e + 'I', body, pos)
     pos = _align(pos + 4, 8) if n else pos + 4
@@ -49,24 +93,672 @@ def decode_float64_multiarray(data):
     return np.frombuffer(body, dtype=e + 'f8', count=n, offset=pos)
 
 
-def decode_string(data):
-    """Decode a std_msgs/String CDR message."""
-    e = '<' if data[1] == 1 else '>'
+def decode_string(data, errors='strict'):
+    """Decode a std_msgs/String CDR message (``errors`` as for ``bytes.decode``)."""
+    e = _encapsulation(data)
     (length,) = struct.unpack_from(e + 'I', data, 4)
-    return bytes(data[8:8 + max(length - 1, 0)]).decode()
+    if 8 + length > len(data):
+        raise ValueError('string runs past the message')
+    return bytes(data[8:8 + max(length - 1, 0)]).decode('utf-8', errors)
+
+
+def _topic_key(topic):
+    for key in KEYS:
+        if topic.rstrip('/').endswith('/' + key):
+            return key
+    return None
+
+
+def _type_name(name):
+    return name.replace('/msg/', '/')
+
+
+class _Bad(Exception):
+    """A record that cannot be used; ``framed``: its length is trustworthy."""
+
+    def __init__(self, reason, times=None, framed=False):
+        super().__init__(reason)
+        self.times = times
+        self.framed = framed
+
+
+def _string(buf, pos):
+    (n,) = struct.unpack_from('<I', buf, pos)
+    if pos + 4 + n > len(buf):
+        raise struct.error('string runs past its record')
+    return bytes(buf[pos + 4:pos + 4 + n]).decode('utf-8', 'replace'), pos + 4 + n
+
+
+def _parse_inner(op, rec):
+    """Parse a schema, channel or message record into a tuple; struct.error when malformed."""
+    if op == OP_SCHEMA:
+        (sid,) = struct.unpack_from('<H', rec, 0)
+        name, _ = _string(rec, 2)
+        return ('schema', sid, name)
+    if op == OP_CHANNEL:
+        cid, sid = struct.unpack_from('<HH', rec, 0)
+        topic, pos = _string(rec, 4)
+        encoding, _ = _string(rec, pos)
+        return ('channel', cid, Channel(topic, sid, encoding))
+    if op == OP_MESSAGE:
+        cid, _, log_ns = struct.unpack_from('<HIQ', rec, 0)
+        return ('message', cid, log_ns, rec[22:])
+    return None
+
+
+def _decompress(compression, records, size, times):
+    if compression == b'':
+        if size != len(records):
+            raise _Bad(f'chunk says {size} bytes, holds {len(records)}', times, True)
+        return records
+    if size > MAX_RECORD:
+        raise _Bad(f'chunk of {size} bytes uncompressed is too large', times, True)
+    try:
+        if compression == b'zstd':
+            import zstandard
+            data = zstandard.ZstdDecompressor().decompress(bytes(records),
+                                                           max_output_size=size)
+        elif compression == b'lz4':
+            import lz4.frame
+            data = lz4.frame.decompress(bytes(records))
+        else:
+            raise _Bad(f'unsupported compression {compression!r}', times, True)
+    except ImportError as exc:
+        raise _Bad(f'{compression.decode()} compression needs {exc.name}', times, True) from None
+    except _Bad:
+        raise
+    except Exception as exc:  # noqa: B902 - the decompressors raise their own types
+        raise _Bad(f'{compression.decode()} data do not decompress ({exc})', times, True) from None
+    if len(data) != size:
+        raise _Bad(f'chunk decompresses to {len(data)} bytes, says {size}', times, True)
+    return memoryview(data)
+
+
+def parse_chunk(content):
+    """
+    Check and parse a chunk record's content; returns the parsed inner records.
+
+    Raises :class:`_Bad` when its lengths disagree (``framed`` False), or when its CRC,
+    compression or inner records are wrong (``framed`` True: the record's length holds).
+    """
+    if len(content) < 40:
+        raise _Bad('chunk record too short')
+    start, end, size, crc, clen = struct.unpack_from('<QQQII', content, 0)
+    times = (start, end)
+    if 40 + clen > len(content):
+        raise _Bad('chunk header runs past the record', times)
+    compression = bytes(content[32:32 + clen])
+    (rlen,) = struct.unpack_from('<Q', content, 32 + clen)
+    if 40 + clen + rlen != len(content):
+        raise _Bad('chunk lengths disagree', times)
+    data = _decompress(compression, memoryview(content)[40 + clen:], size, times)
+    if crc and zlib.crc32(data) != crc:
+        raise _Bad('chunk CRC mismatch', times, True)
+    out, pos, n = [], 0, len(data)
+    try:
+        while pos < n:
+            op, length = struct.unpack_from('<BQ', data, pos)
+            end_pos = pos + 9 + length
+            if end_pos > n:
+                raise struct.error('a record runs past its chunk')
+            if op == OP_MESSAGE and length < 22:
+                raise struct.error('message record too short')
+            item = _parse_inner(op, data[pos + 9:end_pos])
+            if item is not None:
+                out.append(item)
+            pos = end_pos
+    except struct.error as exc:
+        raise _Bad(f'chunk records malformed ({exc})', times, True) from None
+    return out
+
+
+class _Scanner:
+    """
+    The records of one MCAP file in file order; damage recorded, skipped, resynchronized.
+
+    :meth:`items` yields ('channel', id, Channel), ('message', log_ns, channel id, data),
+    ('metadata', name, dict) and ('damage', entry) tuples.
+    """
+
+    def __init__(self, fh, size):
+        self.fh = fh
+        self.size = size
+        self.schemas = {}
+        self.channels = {}
+        self.last_ns = None
+        self.open = []
+        self.unchunked = False
+        self.orphans = 0
+        self.ended = ''
+
+    def _read(self, pos, n):
+        self.fh.seek(pos)
+        return self.fh.read(n)
+
+    def _damage(self, start, end, reason, times=None):
+        """Return a damage entry for bytes start..end; times (ns) where known and plausible."""
+        entry = {'reason': reason, 'byte_start': start, 'byte_end': end, 't_start': None,
+                 't_end': None}
+        hour = 3600 * 10 ** 9
+        if times is not None and times[0] <= times[1] and times[1] - times[0] <= hour and (
+                self.last_ns is None or abs(times[0] - self.last_ns) <= hour):
+            entry['t_start'], entry['t_end'] = times[0] * 1e-9, times[1] * 1e-9
+        else:
+            if self.last_ns is not None:
+                entry['t_start'] = self.last_ns * 1e-9
+            self.open.append(entry)
+        return ('damage', entry)
+
+    def preload_summary(self):
+        """Learn the schemas and channels from an intact summary section, if there is one."""
+        size = self.size
+        if size < 8 + 29 + 8:
+            return
+        tail = self._read(size - 8 - 29, 29 + 8)
+        if len(tail) != 37 or tail[29:] != MAGIC or tail[0] != OP_FOOTER:
+            return
+        (length,) = struct.unpack_from('<Q', tail, 1)
+        start, _, crc = struct.unpack_from('<QQI', tail, 9)
+        footer = size - 8 - 29
+        if length != 20 or not 8 < start < footer or footer - start > 64 * 1024 * 1024:
+            return
+        data = self._read(start, footer - start + 9 + 16)
+        if crc and zlib.crc32(data) != crc:
+            return
+        pos, n, found = 0, footer - start, []
+        try:
+            while pos < n:
+                op, length = struct.unpack_from('<BQ', data, pos)
+                if pos + 9 + length > n:
+                    return
+                if op in (OP_SCHEMA, OP_CHANNEL):
+                    found.append(_parse_inner(op, memoryview(data)[pos + 9:pos + 9 + length]))
+                pos += 9 + length
+        except struct.error:
+            return
+        for item in found:
+            if item[0] == 'schema':
+                self.schemas.setdefault(item[1], item[2])
+            else:
+                self.channels.setdefault(item[1], item[2])
+
+    def _plausible(self, pos, head=None):
+        """Whether a record that can be trusted starts at ``pos`` (``head``: its bytes)."""
+        if head is None or len(head) < 64:
+            head = self._read(pos, 64)
+        if len(head) < 9:
+            return False
+        op, length = struct.unpack_from('<BQ', head, 0)
+        if op == OP_DATA_END:
+            # Only where the summary section or the closing magic follows.
+            after = self._read(pos + 13, 9)
+            return length == 4 and (after[:8] == MAGIC and pos + 21 == self.size or len(
+                after) == 9 and after[0] in SUMMARY_OPS and struct.unpack_from(
+                    '<Q', after, 1)[0] <= self.size - pos - 22)
+        if pos + 9 + length > self.size or length > MAX_RECORD:
+            return False
+        if op == OP_CHUNK:
+            if length < 40 or len(head) < 9 + 40:
+                return False
+            start, end, _, _, clen = struct.unpack_from('<QQQII', head, 9)
+            if clen > 4 or start > end or 9 + 40 + clen > len(head):
+                return False
+            if bytes(head[41:41 + clen]) not in (b'', b'zstd', b'lz4'):
+                return False
+            (rlen,) = struct.unpack_from('<Q', head, 41 + clen)
+            if 40 + clen + rlen != length:
+                return False
+            try:
+                parse_chunk(self._read(pos + 9, length))
+            except _Bad:
+                return False
+            return True
+        if op == OP_MESSAGE and self.unchunked and 22 <= length <= 1 << 26 and len(head) >= 31:
+            cid, _, log_ns = struct.unpack_from('<HIQ', head, 9)
+            day = 86400 * 10 ** 9
+            return cid in self.channels and (self.last_ns is None
+                                             or abs(log_ns - self.last_ns) <= day)
+        return False
+
+    def _resync(self, start):
+        """Offset of the next trustworthy record at or after ``start``, or None."""
+        pattern = re.compile(b'[\x05\x06\x0f]' if self.unchunked else b'[\x06\x0f]')
+        pos = start
+        while pos < self.size:
+            buf = self._read(pos, SCAN)
+            if not buf:
+                break
+            view = memoryview(buf)
+            for m in pattern.finditer(buf):
+                i = m.start()
+                if self._plausible(pos + i, view[i:i + 64]):
+                    return pos + i
+            pos += len(buf)
+        return None
+
+    def _message(self, cid, log_ns, data):
+        if cid not in self.channels:
+            self.orphans += 1
+            return None
+        if self.open:
+            for entry in self.open:
+                entry['t_end'] = log_ns * 1e-9
+            self.open.clear()
+        self.last_ns = log_ns if self.last_ns is None else max(self.last_ns, log_ns)
+        return ('message', log_ns, cid, data)
+
+    def _inner(self, item):
+        if item[0] == 'schema':
+            self.schemas[item[1]] = item[2]
+            return None
+        if item[0] == 'channel':
+            self.channels[item[1]] = item[2]
+            return item
+        return self._message(item[1], item[2], item[3])
+
+    def items(self):
+        """Yield the file's items in file order (see the class docstring)."""
+        size = self.size
+        for cid, ch in self.channels.items():
+            yield ('channel', cid, ch)
+        pos = 8
+        if self._read(0, 8) != MAGIC:
+            nxt = self._resync(0)
+            yield self._damage(0, size if nxt is None else nxt,
+                               'the file does not start with the MCAP magic')
+            if nxt is None:
+                return
+            pos = nxt
+        while True:
+            if pos >= size:
+                self.ended = 'cut'
+                yield self._damage(size, size, 'the file ends without its summary (the '
+                                   'recording was cut off; what came after is missing)')
+                return
+            head = self._read(pos, 9)
+            if len(head) < 9:
+                self.ended = 'cut'
+                yield self._damage(pos, size, 'the file ends inside a record header')
+                return
+            op, length = struct.unpack('<BQ', head)
+            end = pos + 9 + length
+            if op in (OP_DATA_END, OP_FOOTER) and end <= size and length in (4, 20):
+                self.ended = 'data end'
+                return
+            bad = None
+            if not (1 <= op <= 0x0F or op >= 0x80):
+                bad = _Bad(f'unknown record type 0x{op:02x}')
+            elif end > size:
+                times = None
+                if op == OP_CHUNK:
+                    fixed = self._read(pos + 9, 16)
+                    times = struct.unpack('<QQ', fixed) if len(fixed) == 16 else None
+                bad = _Bad(f'a record of {length} bytes runs past the end of the file',
+                           times)
+            elif length > MAX_RECORD:
+                bad = _Bad(f'a record of {length} bytes is too large to read')
+            if bad is None:
+                content = self._read(pos + 9, length)
+                try:
+                    if op == OP_CHUNK:
+                        items = [self._inner(item) for item in parse_chunk(content)]
+                        yield from (item for item in items if item is not None)
+                    elif op in (OP_SCHEMA, OP_CHANNEL, OP_MESSAGE):
+                        try:
+                            item = _parse_inner(op, memoryview(content))
+                        except struct.error as exc:
+                            raise _Bad(f'malformed record ({exc})', None, True) from None
+                        self.unchunked |= op == OP_MESSAGE
+                        item = self._inner(item)
+                        if item is not None:
+                            yield item
+                    elif op == OP_METADATA:
+                        yield ('metadata',) + self._metadata(content)
+                except _Bad as exc:
+                    bad = exc
+                else:
+                    pos = end
+                    continue
+            if bad.framed:
+                yield self._damage(pos, end, str(bad), bad.times)
+                pos = end
+                continue
+            nxt = self._resync(pos + 1)
+            if nxt is None:
+                self.ended = 'cut'
+            yield self._damage(pos, size if nxt is None else nxt, str(bad), bad.times)
+            if nxt is None:
+                return
+            pos = nxt
+
+    @staticmethod
+    def _metadata(content):
+        try:
+            name, pos = _string(content, 0)
+            (n,) = struct.unpack_from('<I', content, pos)
+            pos += 4
+            end = pos + n
+            data = {}
+            while pos < end:
+                key, pos = _string(content, pos)
+                value, pos = _string(content, pos)
+                data[key] = value
+        except struct.error as exc:
+            raise _Bad(f'malformed metadata record ({exc})', None, True) from None
+        return name, data
+
+
+class _Aligner:
+    """The DTE stream's samples with the rate and contact state at the same times."""
+
+    def __init__(self):
+        keys = ('dte',) + ALIGNED
+        self.queues = {k: deque() for k in keys}
+        self.queued = dict.fromkeys(keys, 0)
+        self.last = dict.fromkeys(keys, -math.inf)
+        self.expected = set()
+        self.out = []
+        self.out_n = 0
+        self.unmatched = 0
+
+    def push(self, key, t, v):
+        self.queues[key].append((np.array(t, dtype=float), np.array(v, dtype=float)))
+        self.queued[key] += t.size
+        self.last[key] = float(t[-1])
+
+    def _drop(self, key):
+        bt, _ = self.queues[key].popleft()
+        self.queued[key] -= bt.size
+        return bt.size
+
+    def _match(self, key, t):
+        q = self.queues[key]
+        while q and q[0][0][-1] < t[0]:
+            self.unmatched += self._drop(key)
+        if q:
+            bt, bv = q[0]
+            if bt.size == t.size and bt[0] == t[0] and bt[-1] == t[-1] and np.array_equal(bt, t):
+                self._drop(key)
+                return bv
+        vals = np.full(t.size, np.nan)
+        while q and q[0][0][0] <= t[-1]:
+            bt, bv = q[0]
+            idx = np.searchsorted(t, bt)
+            ok = idx < t.size
+            ok[ok] = t[idx[ok]] == bt[ok]
+            vals[idx[ok]] = bv[ok]
+            if bt[-1] <= t[-1]:
+                self._drop(key)
+                self.unmatched += int(bt.size - np.count_nonzero(ok))
+            else:
+                keep = bt > t[-1]
+                self.unmatched += int(np.count_nonzero(~keep & ~ok))
+                q[0] = (bt[keep], bv[keep])
+                self.queued[key] -= int(bt.size - np.count_nonzero(keep))
+                break
+        return vals
+
+    def _ready(self, final):
+        q = self.queues['dte']
+        while q:
+            t, v = q[0]
+            if not final and self.queued['dte'] <= LAG and any(
+                    k in self.expected and self.last[k] < t[-1] for k in ALIGNED):
+                break
+            self._drop('dte')
+            self.out.append((t, v, self._match('dte_rate', t), self._match('contact_state', t)))
+            self.out_n += t.size
+        for k in ALIGNED:
+            while self.queued[k] > 2 * LAG:
+                self.unmatched += self._drop(k)
+
+    def blocks(self, flush=False, final=False):
+        """Yield a :class:`Block` when enough samples are aligned (any, with ``flush``)."""
+        self._ready(final)
+        if self.out and (flush or final or self.out_n >= BATCH):
+            parts, self.out, self.out_n = self.out, [], 0
+            yield Block(*(np.concatenate([p[i] for p in parts]) for i in range(4)))
+
+
+class SimBagStream:
+    """
+    One pass over a sim_node bag as events, in log-time order (see :meth:`events`).
+
+    After the pass: ``damaged`` (dicts: reason, byte_start, byte_end, t_start, t_end in
+    log time s, None where unknown; topic for a message), ``problems`` (other reasons the
+    content is incomplete: messages of unknown channels, streams of the wrong type),
+    ``warnings``, ``topics`` (message count of every topic read), ``present`` (streams with
+    samples), ``expected`` (streams with a channel), ``last_sample`` (time of the last DTE
+    sample, s), ``size`` (bytes).
+    """
+
+    def __init__(self, path):
+        self.path = Path(path)
+        self.damaged = []
+        self.problems = []
+        self.warnings = []
+        self.topics = {}
+        self.present = set()
+        self.expected = set()
+        self.ignored = {}
+        self.namespace = None
+        self.last_sample = None
+        self.size = 0
+        self._keys = {}
+        self._aligner = _Aligner()
+        self._scanner = None
+
+    def _classify(self, cid, ch):
+        key = _topic_key(ch.topic)
+        self._keys[cid] = None
+        if key is None:
+            return
+        ns = ch.topic.rstrip('/')[:-len(key) - 1]
+        if self.namespace is None and key in STREAMS + ('model_config',):
+            self.namespace = ns
+        if self.namespace is not None and ns != self.namespace:
+            self.ignored[ch.topic] = f'not of the node {self.namespace or "/"}'
+            return
+        schema = self._scanner.schemas.get(ch.schema, '')
+        if schema and _type_name(schema) != _type_name(EXPECTED[key]):
+            self.ignored[ch.topic] = f'has type {schema} (expected {EXPECTED[key]})'
+            return
+        if ch.encoding not in ('cdr', ''):
+            self.ignored[ch.topic] = f'has message encoding {ch.encoding!r} (expected cdr)'
+            return
+        self._keys[cid] = key
+        if key in STREAMS:
+            self.expected.add(key)
+            if key in ALIGNED:
+                self._aligner.expected.add(key)
+
+    def _blocks(self, **kw):
+        for block in self._aligner.blocks(**kw):
+            yield ('samples', block)
+
+    def _undecodable(self, topic, t, exc):
+        self.damaged.append({'reason': f'undecodable message on {topic} ({exc})',
+                             'byte_start': None, 'byte_end': None, 't_start': t, 't_end': t,
+                             'topic': topic})
+
+    def _samples(self, key, data):
+        if key == 'mesh_force':  # not analyzed: not decoded
+            self.present.add(key)
+            return
+        arr = decode_float64_multiarray(data)
+        if arr.size % 2:
+            raise ValueError(f'{arr.size} values, not (t, value) pairs')
+        if not arr.size:
+            return
+        t, v = arr[0::2], arr[1::2]
+        if not (math.isfinite(t[0]) and math.isfinite(t[-1])):
+            raise ValueError('non-finite sample times')
+        if t.size > 1 and not np.diff(t).min() > 0:  # (NaN fails too)
+            raise ValueError('sample times not increasing')
+        if t[0] <= self._aligner.last[key]:
+            raise ValueError(f'samples from t = {t[0]:.9g} s repeat or precede earlier ones '
+                             f'(to {self._aligner.last[key]:.9g} s)')
+        self._aligner.push(key, t, v)
+        self.present.add(key)
+        if key == 'dte':
+            self.last_sample = float(t[-1])
+
+    def _dispatch(self, item):
+        kind = item[2]
+        if kind == 'damage':
+            yield from self._blocks(flush=True)
+            entry = item[3]
+            yield ('gap', entry['t_start'])
+            return
+        if kind == 'metadata':
+            name, data = item[3], item[4]
+            if name == 'gear_dyn_ros' and 'model' in data:
+                yield ('config', None, data['model'], 'metadata')
+            return
+        log_ns, cid, data = item[3], item[4], item[5]
+        ch = self._scanner.channels[cid]
+        self.topics[ch.topic] = self.topics.get(ch.topic, 0) + 1
+        key = self._keys.get(cid)
+        if key is None:
+            return
+        t = log_ns * 1e-9
+        try:
+            if key in STREAMS:
+                self._samples(key, data)
+                yield from self._blocks()
+            elif key == 'model_config':
+                text = decode_string(data, 'replace')
+                yield from self._blocks(flush=True)
+                yield ('config', t, text, ch.topic)
+            elif key == 'annotations':
+                text = decode_string(data, 'replace')
+                yield from self._blocks(flush=True)
+                yield ('note', t, text)
+            else:
+                yield ('cmd', t, decode_float64_multiarray(data)[:64].tolist())
+        except (ValueError, struct.error) as exc:
+            self._undecodable(ch.topic, t, exc)
+            if key == 'dte':
+                yield from self._blocks(flush=True)
+                yield ('gap', t)
+
+    def events(self):
+        """
+        Yield the bag's content in log-time order.
+
+        Events: ``('samples', Block)``; ``('config', t, text, source)`` (a model
+        description as text; t is None for the bag's ``gear_dyn_ros`` metadata record,
+        which applies from the start); ``('note', t, text)`` (an annotation); ``('cmd', t,
+        values)``; ``('gap', t)`` (damage: samples are missing after log time t, which may
+        be None).  Raises ConfigError only when the file cannot be opened.
+        """
+        try:
+            fh = open(self.path, 'rb')
+        except OSError as exc:
+            raise ConfigError(f'{self.path}: cannot open ({exc.strerror})') from None
+        with fh:
+            try:
+                self.size = os.fstat(fh.fileno()).st_size
+                self._scanner = scanner = _Scanner(fh, self.size)
+                scanner.preload_summary()
+                heap, seq = [], 0
+                for item in scanner.items():
+                    if item[0] == 'channel':
+                        self._classify(item[1], item[2])
+                        continue
+                    if item[0] == 'message':
+                        key = item[1]
+                    elif item[0] == 'damage':
+                        self.damaged.append(item[1])
+                        key = scanner.last_ns if scanner.last_ns is not None else -1
+                    else:
+                        key = -1
+                    seq += 1
+                    heapq.heappush(heap, (key, seq) + item)
+                    if len(heap) > REORDER:
+                        yield from self._dispatch(heapq.heappop(heap))
+                while heap:
+                    yield from self._dispatch(heapq.heappop(heap))
+            except IsADirectoryError:
+                raise ConfigError(f'{self.path}: is a directory, not a bag file') from None
+            except OSError as exc:
+                raise ConfigError(f'{self.path}: cannot read ({exc.strerror})') from None
+        yield from self._blocks(final=True)
+        self._finish()
+
+    def _finish(self):
+        scanner = self._scanner
+        if scanner.orphans:
+            self.problems.append(f'{scanner.orphans} messages of channels whose definition '
+                                 'was lost in a damaged region skipped')
+        for topic, why in self.ignored.items():
+            n = self.topics.get(topic, 0)
+            if n:
+                text = f'{n} messages on {topic} ignored: it {why}'
+                (self.warnings if why.startswith('not of') else self.problems).append(text)
+        if self._aligner.unmatched:
+            self.warnings.append(f'{self._aligner.unmatched} dte_rate/contact_state samples '
+                                 'at times without a DTE sample ignored')
+
+    def check(self):
+        """Raise ConfigError when nothing was read or there are no DTE samples."""
+        if not self.topics:
+            raise ConfigError(f'{self.path}: no messages could be read'
+                              + (f' ({self.damage_text()})' if self.damaged else ''))
+        if 'dte' not in self.present:
+            dte = [t for t in self.topics if _topic_key(t) == 'dte' and t not in self.ignored]
+            if dte:
+                raise ConfigError(f'{self.path}: no DTE stream (no samples on {dte[0]})')
+            why = ''.join(f'; {t} {w}' for t, w in self.ignored.items()
+                          if _topic_key(t) == 'dte')
+            raise ConfigError(f'{self.path}: no DTE stream (topic ending in /dte); topics '
+                              f'found: {", ".join(sorted(self.topics)) or "none"}{why}')
+
+    def damage_text(self):
+        """One line describing the damaged regions ('' when none)."""
+        parts = []
+        for d in self.damaged:
+            if d['byte_end'] == self.size:
+                where = (f'simulated t = {self.last_sample:.6f} s'
+                         if self.last_sample is not None else 'the start')
+                parts.append(f"the bag ends early or is corrupt ({d['reason']}, from byte "
+                             f"{d['byte_start']}); analyzed up to {where}")
+            else:
+                parts.append(describe_damage(d))
+        return '; '.join(parts)
+
+
+def describe_damage(d):
+    """Return one line for a damage entry: what, where in the file, which log times."""
+    if d.get('byte_start') is not None:
+        where = (f"bytes {d['byte_start']}..{d['byte_end']}" if d['byte_end'] != d['byte_start']
+                 else f"at byte {d['byte_start']}")
+    else:
+        where = ''
+    t0, t1 = d.get('t_start'), d.get('t_end')
+    if t0 is None and t1 is None:
+        when = 'log time unknown'
+    elif t0 == t1:
+        when = f'log time {t0:.6f} s'
+    else:
+        when = ('log time ' + ('start' if t0 is None else f'{t0:.6f}') + ' .. '
+                + ('end' if t1 is None else f'{t1:.6f} s'))
+    return f"{d['reason']} ({', '.join(x for x in (where, when) if x)}): skipped"
 
 
 @dataclass
 class SimBagData:
     """
-    What a sim_node bag holds.
+    What a sim_node bag holds, all in memory.
 
     ``t`` sample times (s); ``streams`` maps dte, dte_rate and contact_state (those found)
     to values on those times (NaN where a stream lacks a sample; the mesh force is not
     needed by the analysis and not kept); ``configs`` is a list of
-    (log time s, model description dict); ``annotations`` a list of dicts; ``commands``
-    (log time s, data list); ``damage`` a description of where a damaged file ends, or
-    ''; ``topics`` the message count of every topic read.
+    (log time s, model description dict); ``annotations`` the JSON-object annotations (the
+    sweep markers); ``notes`` every annotation as (log time s, text); ``commands`` (log
+    time s, data list); ``damage`` a description of the damaged regions skipped, or '';
+    ``damaged`` and ``problems`` as :class:`SimBagStream` has them; ``topics`` the message
+    count of every topic read.
     """
 
     t: np.ndarray
@@ -76,6 +768,11 @@ class SimBagData:
     commands: list = field(default_factory=list)
     damage: str = ''
     topics: dict = field(default_factory=dict)
+    notes: list = field(default_factory=list)
+    damaged: list = field(default_factory=list)
+    problems: list = field(default_factory=list)
+    warnings: list = field(default_factory=list)
+    metadata_config: str = None
 
     def config_at(self, t):
         """Return the model description in force at simulated time ``t``."""
@@ -86,111 +783,50 @@ class SimBagData:
         return best
 
 
-def _topic_key(topic):
-    for key in STREAMS + ('model_config', 'annotations', 'cmd'):
-        if topic.rstrip('/').endswith('/' + key):
-            return key
-    return None
-
-
-class _Streams:
-    """Accumulates sample streams with little memory: copies, aligned per message."""
-
-    def __init__(self):
-        self.t, self.dte = [], []
-        self.first = {}
-        self.n = 0
-        self.others = {k: [] for k in STREAMS[1:3]}
-
-    def add(self, key, arr):
-        if arr.size == 0:
-            return
-        pairs = arr.reshape(-1, 2)
-        if key == 'dte':
-            self.first[pairs[0, 0]] = (self.n, pairs.shape[0])
-            self.t.append(pairs[:, 0].copy())
-            self.dte.append(pairs[:, 1].copy())
-            self.n += pairs.shape[0]
-        elif key in self.others:
-            where = self.first.get(pairs[0, 0])
-            aligned = where is not None and where[1] == pairs.shape[0]
-            values = pairs[:, 1].astype(np.int8 if key == 'contact_state' else float)
-            self.others[key].append((where[0] if aligned else None, values,
-                                     None if aligned else pairs[:, 0].copy()))
-
-    def result(self):
-        t = np.concatenate(self.t)
-        streams = {'dte': np.concatenate(self.dte)}
-        for key, entries in self.others.items():
-            if not entries:
-                continue
-            values = np.full(t.size, np.nan)
-            for offset, v, times in entries:
-                if offset is not None:
-                    values[offset:offset + v.size] = v
-                else:
-                    idx = np.searchsorted(t, times)
-                    ok = (idx < t.size) & (t[np.minimum(idx, t.size - 1)] == times)
-                    values[idx[ok]] = v[ok]
-            streams[key] = values
-        return t, streams
-
-
 def read_sim_bag(path):
     """
-    Read a sim_node bag in one pass; see :class:`SimBagData`.
+    Read a whole sim_node bag into memory; see :class:`SimBagData`.
 
     Raises ConfigError when the file cannot be read at all, has no DTE stream or no model
-    configuration.
+    configuration.  For long bags use :class:`SimBagStream` (what ``gear-dyn analyze``
+    does), whose memory does not grow with the bag.
     """
-    acc = _Streams()
-    configs, annotations, commands = [], [], []
-    topics = {}
-    damage = ''
-    last_t = None
-    try:
-        fh = open(path, 'rb')
-    except OSError as exc:
-        raise ConfigError(f'{path}: cannot open ({exc.strerror})') from None
-    with fh:
-        reader = NonSeekingReader(fh, validate_crcs=True)
-        try:
-            for _, channel, message in reader.iter_messages(log_time_order=False):
-                topics[channel.topic] = topics.get(channel.topic, 0) + 1
-                key = _topic_key(channel.topic)
-                t_log = message.log_time * 1e-9
-                try:
-                    if key in STREAMS:
-                        if key != 'mesh_force':
-                            arr = decode_float64_multiarray(message.data)
-                            acc.add(key, arr)
-                            if key == 'dte' and arr.size:
-                                last_t = arr[-2]
-                    elif key == 'model_config':
-                        configs.append((t_log, json.loads(decode_string(message.data))))
-                    elif key == 'annotations':
-                        note = json.loads(decode_string(message.data))
-                        if isinstance(note, dict):
-                            annotations.append(note)
-                    elif key == 'cmd':
-                        commands.append((t_log, decode_float64_multiarray(message.data)
-                                         .tolist()))
-                except (ValueError, struct.error, UnicodeDecodeError) as exc:
-                    damage = (f'undecodable message on {channel.topic} at log time '
-                              f'{t_log:.6f} s ({exc}); read up to there')
-                    break
-        except Exception as exc:  # noqa: B902 - mcap raises many kinds on torn files
-            where = f'simulated t = {last_t:.6f} s' if last_t is not None else 'the start'
-            damage = (f'the bag ends early or is corrupt ({type(exc).__name__}: {exc}); '
-                      f'analyzed up to {where}')
-    if not topics:
-        raise ConfigError(f'{path}: no messages could be read'
-                          + (f' ({damage})' if damage else ''))
-    if not acc.t:
-        raise ConfigError(f'{path}: no DTE stream (topic ending in /dte); topics found: '
-                          + (', '.join(sorted(topics)) or 'none'))
-    if not configs:
+    stream = SimBagStream(path)
+    blocks, configs, annotations, notes, commands = [], [], [], [], []
+    metadata_config = None
+    for event in stream.events():
+        kind = event[0]
+        if kind == 'samples':
+            blocks.append(event[1])
+        elif kind == 'config':
+            if event[3] == 'metadata':
+                metadata_config = event[2]
+                continue
+            try:
+                cfg = json.loads(event[2])
+            except ValueError:
+                continue
+            if isinstance(cfg, dict):
+                configs.append((event[1], cfg))
+        elif kind == 'note':
+            notes.append((event[1], event[2]))
+            try:
+                note = json.loads(event[2])
+            except (ValueError, RecursionError):
+                continue
+            if isinstance(note, dict):
+                annotations.append(note)
+        elif kind == 'cmd':
+            commands.append((event[1], event[2]))
+    stream.check()
+    if not configs and metadata_config is None:
         raise ConfigError(f'{path}: no model configuration (topic ending in /model_config); '
                           'the bag was not written by sim_node or lost its start')
-    t, streams = acc.result()
-    return SimBagData(t, streams, configs, annotations, commands, damage, topics)
+    t = np.concatenate([b.t for b in blocks])
+    streams = {'dte': np.concatenate([b.dte for b in blocks])}
+    for key, i in (('dte_rate', 2), ('contact_state', 3)):
+        if key in stream.present:
+            streams[key] = np.concatenate([b[i] for b in blocks])
+    return SimBagData(t, streams, configs, annotations, commands, stream.damage_text(),
+                      stream.topics, notes, stream.damaged, stream.problems, stream.warnings,
+                      metadata_config)

@@ -2,7 +2,12 @@
 The ``gear-dyn`` command line: sweeps, single-frequency runs, re-plotting, bag repair.
 
 Every user error (bad file, key, value, option or range) prints one line naming the problem
-and exits with status 2; nothing already written is removed.
+and exits with status 2; nothing this run wrote is removed (an output file that cannot be
+rewritten is removed rather than left stale from an earlier run).  Exit status (one scheme for
+every command): :data:`EXIT_OK` 0 complete, :data:`EXIT_ERROR` 2 bad input or an unusable
+result (including an output file that could not be written: the message names it, and the
+result file lists what was written), :data:`EXIT_PARTIAL` 3 a partial result (e.g. a sweep
+stopped early on a non-finite response: every file written, marked 'partial').
 """
 
 import argparse
@@ -10,6 +15,7 @@ import csv
 import itertools
 import json
 from pathlib import Path
+import re
 import sys
 
 from .config import list_presets, load_config, parse_override
@@ -17,6 +23,23 @@ from .model import dimensionless_model
 from .params import ConfigError, SOLVER
 
 DEFAULT_OMEGA = (0.2, 3.5, 0.01)
+#: Exit status: complete.
+EXIT_OK = 0
+#: Exit status: bad input (file, key, value, option, range) or an unusable result.
+EXIT_ERROR = 2
+#: Exit status: a partial result, written and marked 'partial' (what was computed is kept).
+EXIT_PARTIAL = 3
+#: Longest error line printed (longer messages are cut in the middle).
+MAX_MESSAGE = 1000
+ANALYZE_EPILOG = (
+    'Damage is skipped, never fatal: a corrupt chunk, a cut-off end or an undecodable '
+    'message is listed with its byte and log-time range in result.json ("damaged"), as are '
+    'steps that could not be analyzed ("problems"); every annotation is kept '
+    '("annotations"). result.json is written last; its "status" is "writing" until then. '
+    f'Exit status: {EXIT_OK} complete; {EXIT_PARTIAL} partial (results written, status '
+    f'"partial": damaged regions or steps skipped); {EXIT_ERROR} nothing usable (no DTE '
+    'stream, no usable model configuration, no complete step, too short, unreadable) or an '
+    'output file that could not be written (one line names it).')
 
 
 class UsageError(Exception):
@@ -111,7 +134,7 @@ def build_parser():
     pl.add_argument('--out', type=Path, help='output folder (default: beside the result)')
 
     an = sub.add_parser('analyze', help='analyze a sim_node bag: the same tables, result '
-                        'file and plots as sweep')
+                        'file and plots as sweep', epilog=ANALYZE_EPILOG)
     an.add_argument('bag', type=Path, help='bare .mcap file written by sim_node')
     an.add_argument('--out', required=True, type=Path, help='output folder')
     an.add_argument('--at', type=_float, nargs='+', metavar='W',
@@ -161,7 +184,13 @@ def build_parser():
 
 def _model(args, overrides=()):
     cfg = load_config(args.config, list(args.overrides) + list(overrides))
-    model, scales = dimensionless_model(cfg, args.flank)
+    try:
+        model, scales = dimensionless_model(cfg, args.flank)
+    except (ArithmeticError, ValueError) as exc:
+        if isinstance(exc, ConfigError):
+            raise
+        raise ConfigError(f'{args.config}: the values give no representable model '
+                          f'({type(exc).__name__}: {exc})') from None
     return cfg, model, scales
 
 
@@ -227,30 +256,39 @@ def cmd_sweep(args):
     all_results = sweep_grid(models, omegas, directions, settings, args.samples_per_mesh,
                              args.workers, progress=not args.no_progress and sys.stderr.isatty())
     index = []
+    status = EXIT_OK
     for label, results in all_results.items():
-        out = args.out / label if label else args.out
+        out = args.out / _folder(label) if label else args.out
         cfg, scales = info[label]
         meta = _metadata(cfg, models[label], scales, settings, args,
                          {'omega': list(args.omega), 'grid_point': label})
-        path = res.save_result(out, results, meta)
-        if not args.no_plots:
-            from .analysis.plotting import save_sweep_plots
-            save_sweep_plots(results, out, title=cfg.get('name', '') + (
-                f' [{label}]' if label else ''))
+        path = res.save_result(out, results, meta, plots=not args.no_plots,
+                               title=cfg.get('name', '') + (f' [{label}]' if label else ''))
         for d, r in results.items():
             print(f'{label + ": " if label else ""}sweep {d}: {r.omega.size} frequencies in '
                   f'{r.elapsed_s:.2f} s ({r.status}{": " + r.message if r.message else ""})')
             if r.status != 'complete':
-                print(f'warning: {r.message}', file=sys.stderr)
+                print(f'warning: {label + ": " if label else ""}sweep {d} partial: '
+                      f'{r.message}', file=sys.stderr)
+                status = EXIT_PARTIAL
         index.append({'grid_point': label, 'result': str(path)})
         _print_events(out)
     if args.grid:
-        with open(args.out / 'grid.csv', 'w', newline='') as fh:
-            w = csv.DictWriter(fh, ['grid_point', 'result'])
-            w.writeheader()
-            w.writerows(index)
+        res.write_file(args.out / 'grid.csv', lambda fh: _write_index(fh, index))
     print(f'results in {args.out}')
-    return 0
+    return status
+
+
+def _write_index(fh, index):
+    w = csv.DictWriter(fh, ['grid_point', 'result'])
+    w.writeheader()
+    w.writerows(index)
+
+
+def _folder(label, limit=200):
+    """Return a folder name for a grid label: no path separators or control characters."""
+    name = re.sub(r'[/\\\x00-\x1f\x7f]', '_', label)[:limit]
+    return '_' + name if name.startswith('.') else name
 
 
 def _print_events(out):
@@ -272,14 +310,18 @@ def cmd_simulate(args):
                         **{k: v for k, v in settings.items()
                            if k not in ('method', 'transient', 'record', 'period_max',
                                         'period_tol')})
-    solver.skip(args.transient)
-    poincare, stats, samples = solver.record(args.record, samples=True)
+    try:
+        solver.skip(args.transient)
+        poincare, stats, samples = solver.record(args.record, samples=True)
+    except (FloatingPointError, OverflowError, ZeroDivisionError) as exc:
+        raise ConfigError(f'simulate: stopped at omega = {args.omega:.6g}: {exc}; nothing '
+                          'written') from None
     meta = _metadata(cfg, model, scales, settings, args, {'exact_stats': vars(stats)})
     row = save_single_run(args.out, samples, poincare, meta, settings.get('period_max', 32),
                           settings.get('period_tol', 1e-6))
     _print_row(args.omega, row)
     print(f'results in {args.out}')
-    return 0
+    return EXIT_OK
 
 
 def _print_row(omega, row):
@@ -289,42 +331,31 @@ def _print_row(omega, row):
 
 
 def cmd_analyze(args):
-    """Run ``gear-dyn analyze``."""
-    from .analysis import results as res
-    from .analysis.plotting import save_ramp_plots, save_sweep_plots
-    from .analysis.segments import analyze_bag
-    from .bag_reader import read_sim_bag
+    """Run ``gear-dyn analyze`` (exit status: see :data:`ANALYZE_EPILOG`)."""
+    from .analysis.segments import analyze_bag_file, save_analysis
 
-    bag = read_sim_bag(args.bag)
-    analysis = analyze_bag(bag, args.transient, args.record)
-    for w in analysis.warnings:
-        print(f'warning: {w}', file=sys.stderr)
-    args.out.mkdir(parents=True, exist_ok=True)
-    base = {'bag': str(args.bag), 'segmentation': analysis.source, 'damage': bag.damage,
-            'topics': bag.topics, 'model_at_start': bag.configs[0][1]}
-    if analysis.ramp is not None:
-        paths = res.save_ramp(args.out, analysis.ramp, base)
-        paths += save_ramp_plots(analysis.ramp, args.out)
-        print(f'ramp: {analysis.ramp["omega"].size} Poincare points, W '
-              f'{analysis.ramp["omega"].min():.4f} .. {analysis.ramp["omega"].max():.4f}')
-    for label, results in analysis.groups.items():
-        out = args.out / label if label else args.out
-        meta = dict(base, grid_point=label, config=bag.config_at(0.0)['config'])
-        res.save_result(out, results, meta)
-        if not args.no_plots:
-            save_sweep_plots(results, out, title=f'{args.bag.name} {label}'.strip())
-        for d, r in results.items():
-            print(f'{label + ": " if label else ""}{d}: {r.omega.size} steps from '
-                  f'{analysis.source}')
-        _print_events(out)
-    for target in args.at or ():
-        for w in _nearest_windows(analysis.windows, target):
-            out = args.out / f'at_{w.direction}_W{w.omega:.4f}{("_" + w.label) if w.label else ""}'
-            row = res.save_single_run(out, w, None, dict(base, omega=w.omega,
-                                                         direction=w.direction))
-            _print_row(w.omega, row)
+    analysis = analyze_bag_file(args.bag, args.transient, args.record, at=args.at or ())
+    if args.at and analysis.ramp is not None:
+        raise ConfigError(f'--at {args.at[0]}: {args.bag} has no steps to pick from (a ramp)')
+    for i, w in enumerate(analysis.warnings):
+        if i == 20:
+            print(f'warning: ... and {len(analysis.warnings) - 20} more (see result.json)',
+                  file=sys.stderr)
+            break
+        print(f'warning: {one_line(w)}', file=sys.stderr)
+    report = save_analysis(analysis, args.out, plots=not args.no_plots, title=args.bag.name)
+    for line in report['lines']:
+        print(line)
+    for folder in report['folders']:
+        _print_events(folder)
+    for omega, row in report['rows']:
+        _print_row(omega, row)
     print(f'results in {args.out}')
-    return 0
+    if analysis.status != 'complete':
+        print(f'warning: {args.bag}: {one_line(analysis.summary())} (exit status '
+              f'{EXIT_PARTIAL})', file=sys.stderr)
+        return EXIT_PARTIAL
+    return EXIT_OK
 
 
 def cmd_study(args):
@@ -381,18 +412,6 @@ def cmd_bag(args):
     return 0
 
 
-def _nearest_windows(windows, omega):
-    """Pick the window nearest to W = omega in each (label, direction)."""
-    best = {}
-    for w in windows:
-        key = (w.label, w.direction)
-        if key not in best or abs(w.omega - omega) < abs(best[key].omega - omega):
-            best[key] = w
-    if not best:
-        raise ConfigError(f'--at {omega}: the bag has no steps to pick from')
-    return list(best.values())
-
-
 def cmd_plot(args):
     """Run ``gear-dyn plot``."""
     from .analysis.plotting import save_sweep_plots
@@ -402,9 +421,29 @@ def cmd_plot(args):
     base = args.result if args.result.is_dir() else args.result.parent
     out = args.out or base
     out.mkdir(parents=True, exist_ok=True)
-    for p in save_sweep_plots(results, out, title=meta.get('config', {}).get('name', '')):
+    config = meta.get('config')
+    title = config.get('name', '') if isinstance(config, dict) else ''
+    for p in save_sweep_plots(results, out, title=title):
         print(p)
-    return 0
+    if meta.get('status', 'complete') != 'complete':
+        print(f'warning: {args.result}: the result is partial (see its status)', file=sys.stderr)
+    return EXIT_OK
+
+
+def one_line(message, limit=MAX_MESSAGE):
+    """Return ``message`` on one line (whitespace runs joined), cut in the middle past limit."""
+    text = ' '.join(str(message).split())
+    if len(text) > limit:
+        text = f'{text[:limit * 2 // 3]} ... {text[-limit // 4:]}'
+    return text
+
+
+def _os_message(exc):
+    if hasattr(exc, 'note'):  # analysis.results.OutputError: names the file already
+        return str(exc)
+    names = [str(f) for f in (exc.filename, exc.filename2) if f is not None]
+    what = exc.strerror or str(exc)
+    return f'{" -> ".join(names)}: {what}' if names else what
 
 
 def main(argv=None):
@@ -422,14 +461,14 @@ def main(argv=None):
                 'analyze': cmd_analyze, 'study': cmd_study,
                 'stiffness': cmd_stiffness, 'bag': cmd_bag}[args.command](args)
     except UsageError as exc:
-        print(exc, file=sys.stderr)
-        return 2
+        print(one_line(exc), file=sys.stderr)
+        return EXIT_ERROR
     except ConfigError as exc:
-        print(f'gear-dyn: error: {exc}', file=sys.stderr)
-        return 2
+        print(f'gear-dyn: error: {one_line(exc)}', file=sys.stderr)
+        return EXIT_ERROR
     except OSError as exc:
-        print(f'gear-dyn: error: {exc.filename or ""}: {exc.strerror}', file=sys.stderr)
-        return 2
+        print(f'gear-dyn: error: {one_line(_os_message(exc))}', file=sys.stderr)
+        return EXIT_ERROR
     except KeyboardInterrupt:
         print('gear-dyn: interrupted', file=sys.stderr)
         return 130
