@@ -53,48 +53,39 @@ def runs_on(s, seconds=0.02):
             assert np.all(np.isfinite(a))
 
 
-@SETTINGS
-@given(speed=numbers, torque=numbers)
-def test_any_command_is_refused_unchanged_or_runs(compiled, speed, torque):
+def refused_unchanged_or_runs(call, key):
+    """Call ``call(sim)`` on a fresh simulation: ConfigError naming ``key``, or it runs on."""
     sim = fresh()
     before = snapshot(sim)
     try:
-        sim.command(speed, torque)
+        call(sim)
     except ConfigError as exc:
-        assert 'cmd' in str(exc)
+        assert key in str(exc)
         assert snapshot(sim) == before
     else:
         runs_on(sim)
+
+
+@SETTINGS
+@given(speed=numbers, torque=numbers)
+def test_any_command_is_refused_unchanged_or_runs(compiled, speed, torque):
+    refused_unchanged_or_runs(lambda sim: sim.command(speed, torque), 'cmd')
 
 
 @SETTINGS
 @given(items=st.lists(st.tuples(numbers, numbers, numbers), max_size=6))
 def test_any_schedule_is_refused_unchanged_or_runs(compiled, items):
-    sim = fresh()
-    before = snapshot(sim)
-    items = [(t if not isinstance(t, float) or not math.isfinite(t) else sim.time + t,
-              r, q) for t, r, q in items]
-    try:
-        sim.schedule(items)
-    except ConfigError as exc:
-        assert 'cmd' in str(exc)
-        assert snapshot(sim) == before
-    else:
-        runs_on(sim)
+    def call(sim):
+        # Finite times are taken relative to now, so that some lie ahead.
+        sim.schedule([(t + sim.time if isinstance(t, float) and math.isfinite(t) else t, r, q)
+                      for t, r, q in items])
+    refused_unchanged_or_runs(call, 'cmd')
 
 
 @SETTINGS
 @given(name=st.sampled_from(['backlash', 'damping_ratio']), value=anything)
 def test_any_model_parameter_is_refused_unchanged_or_runs(compiled, name, value):
-    sim = fresh()
-    before = snapshot(sim)
-    try:
-        sim.set_parameter(name, value)
-    except ConfigError as exc:
-        assert name in str(exc)
-        assert snapshot(sim) == before
-    else:
-        runs_on(sim)
+    refused_unchanged_or_runs(lambda sim: sim.set_parameter(name, value), name)
 
 
 @settings(max_examples=300, deadline=None)
