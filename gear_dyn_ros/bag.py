@@ -18,6 +18,13 @@ at most about two flush periods are lost; where even that fails (nothing can be 
 the file is cut back to the last flush and its handle closed, and nothing more is written.
 The method that met the error raises :class:`BagError` with the reason and what was kept;
 the writer is closed from then on.
+
+A write, flush or registration cut short by an exception that is not an error of the write
+(KeyboardInterrupt from a signal, for one) leaves mcap's writer half-updated: a record whose
+length was never filled in, or a chunk whose bytes were already taken.  :meth:`close` then
+does not finish from that state (that wrote a chunk with a valid CRC and garbage records,
+or an empty chunk that the summary counted): it closes the bag at the last complete flush,
+as after a write error, and raises :class:`BagError`.
 """
 
 import array
@@ -289,6 +296,9 @@ class BagWriter:
         self._sequence = 0
         self._checkpoints = []
         self._sink = None
+        # True from the start to the end of each change to the writer's state: still true at
+        # close, that change was cut short and the state is not to be finished.
+        self._torn = False
         # O_NONBLOCK only for the open: a FIFO without a reader fails (ENXIO) instead of
         # blocking the caller until one comes.
         flags = (os.O_WRONLY | os.O_CREAT | os.O_NONBLOCK
@@ -358,8 +368,10 @@ class BagWriter:
         w._Writer__metadata_indexes = w._Writer__metadata_indexes[:state['metadata']]
         w._Writer__statistics = copy.deepcopy(state['statistics'])
         w._Writer__summary_offsets = []
-        w._Writer__chunk_builder.reset()
-        w._Writer__record_builder.end()
+        # New builders: a change cut short can leave the old ones unusable (a closed buffer),
+        # which their own reset does not repair.
+        w._Writer__chunk_builder = type(w._Writer__chunk_builder)()
+        w._Writer__record_builder = type(w._Writer__record_builder)()
         self.messages, self.bytes = state['messages'], state['bytes']
         self.first_ns, self.last_ns = state['first_ns'], state['last_ns']
         self._sequence = state['sequence']
@@ -425,6 +437,7 @@ class BagWriter:
         self._check_open()
         if topic in self._channels:
             return self._channels[topic]
+        self._torn = True
         try:
             if msg_type not in self._schemas:
                 text = message_definition(msg_type)
@@ -440,6 +453,7 @@ class BagWriter:
             self._fail(exc, intact=not isinstance(exc, OSError))
         self._channels[topic] = cid
         self._topics[topic] = {'type': msg_type, 'count': 0, 'qos': qos}
+        self._torn = False
         return cid
 
     def write(self, topic, message, log_time_ns):
@@ -454,6 +468,7 @@ class BagWriter:
     def write_raw(self, topic, data, log_time_ns):
         """Write one message already serialized to exact CDR bytes."""
         self._check_open()
+        self._torn = True
         try:
             info = self._topics[topic]
             self._writer.add_message(channel_id=self._channels[topic],
@@ -468,6 +483,7 @@ class BagWriter:
         self.first_ns = log_time_ns if self.first_ns is None else min(self.first_ns,
                                                                       log_time_ns)
         self.last_ns = log_time_ns if self.last_ns is None else max(self.last_ns, log_time_ns)
+        self._torn = False
         now = time.monotonic()
         if now - self._last_flush >= self.flush_period:
             self.flush()
@@ -475,12 +491,14 @@ class BagWriter:
     def flush(self):
         """Finish the chunk in progress and write everything to the file."""
         self._check_open()
+        self._torn = True
         try:
             self._writer.flush()
         except Exception as exc:  # noqa: B902 - the file could not take it
             self._fail(exc)
         self._last_flush = time.monotonic()
         self._checkpoint()
+        self._torn = False
 
     @property
     def size(self):
@@ -516,9 +534,16 @@ class BagWriter:
         self._sink.flush()
 
     def close(self):
-        """Write the rosbag2 metadata record, summary and footer; close the file."""
+        """
+        Write the rosbag2 metadata record, summary and footer; close the file.
+
+        After a change cut short (see the module docstring) the bag is closed at the last
+        complete flush instead, and :class:`BagError` says so.
+        """
         if self.closed:
             return
+        if self._torn:
+            self._fail(InterruptedError(errno.EINTR, 'a write was interrupted'))
         try:
             self._finish()
         except Exception as exc:  # noqa: B902 - e.g. the disk filled up

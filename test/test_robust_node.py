@@ -7,15 +7,18 @@ Covered: ``use_sim_time`` (timers stay on the steady clock), recording failures 
 gives ENOSPC, a directory as the path, RLIMIT_FSIZE gives EFBIG: tests run as root, where a
 read-only folder does not stop writes), an existing bag, recording started and stopped by
 services, run-time ``max_speed_rate``, parameters refused by rclpy itself and an empty
-parameter name, a huge refused command, the lag in /diagnostics; and BagWriter alone at
-every kind of cut by a file-size limit, on a FIFO nobody reads and with a message it cannot
-encode.
+parameter name, a huge refused command, the lag in /diagnostics, SIGINT at random moments
+of a recording (and more of them while the node closes); and BagWriter alone at every kind
+of cut by a file-size limit, on a FIFO nobody reads, with a message it cannot encode and
+interrupted in the middle of its writes.
 """
 
 import json
 import math
 import os
 from pathlib import Path
+import random
+import re
 import resource
 import signal
 import subprocess
@@ -26,6 +29,7 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from mcap.exceptions import EndOfFile
 from mcap.reader import make_reader
+from mcap.records import Channel, Message, Schema, Statistics
 from mcap.stream_reader import StreamReader
 from mcap_ros2.decoder import DecoderFactory
 import numpy as np
@@ -43,7 +47,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 
-from gear_dyn_ros.bag import BagError, BagWriter
+from gear_dyn_ros.bag import BagError, BagWriter, sample_stream_cdr
 from gear_dyn_ros.ros.processes import NodeProcess, PACKAGE, ros2_run_resolve, ros_env
 
 ros = pytest.mark.ros
@@ -134,6 +138,36 @@ def read_bag(path):
 def summary_of(path):
     with open(path, 'rb') as fh:
         return make_reader(fh).get_summary()
+
+
+def read_back_completely(path):
+    """
+    Read a closed bag record by record and again through its index; {topic: [messages]}.
+
+    Every chunk's CRC is checked and every message decoded; the statistics must count
+    exactly the messages the file holds, and the index must lead to the same ones.
+    """
+    decoders = DecoderFactory()
+    schemas, channels, topics, statistics = {}, {}, {}, None
+    with open(path, 'rb') as fh:
+        for record in StreamReader(fh, validate_crcs=True).records:
+            if isinstance(record, Schema):
+                schemas[record.id] = record
+            elif isinstance(record, Channel):
+                channels[record.id] = record
+            elif isinstance(record, Statistics):
+                statistics = record
+            elif isinstance(record, Message):
+                channel = channels[record.channel_id]
+                decode = decoders.decoder_for(channel.message_encoding,
+                                              schemas[channel.schema_id])
+                topics.setdefault(channel.topic, []).append((record.log_time,
+                                                             decode(record.data)))
+    assert statistics is not None, f'{path}: no statistics (not closed)'
+    assert statistics.message_count == sum(map(len, topics.values())), path
+    indexed = read_bag(path)
+    assert {t: len(m) for t, m in indexed.items()} == {t: len(m) for t, m in topics.items()}
+    return topics
 
 
 class LimitedNode(NodeProcess):
@@ -442,6 +476,45 @@ def test_sigterm_after_a_failed_recording_exits_cleanly(start_node, ros_client):
     assert 'Traceback' not in proc.log()
 
 
+@ros
+def test_sigint_at_random_moments_always_leaves_a_complete_bag(start_node, tmp_path):
+    # Real time factor 0 (half-megabyte stream messages) and frequent flushes: most of the
+    # node's time is spent inside bag writes.  A SIGINT there once left a chunk with a
+    # valid CRC and a message record without its length, or an empty chunk the summary
+    # counted.  Every other run goes on sending SIGINT while the node closes its bag.
+    seed = time.time_ns()
+    rng = random.Random(seed)
+    start, runs = time.monotonic(), 0
+    while runs < 4 or (runs < 10 and time.monotonic() - start < 40.0):
+        bag = tmp_path / f'sigint_{runs}.mcap'
+        proc = start_node(f'record.path:={bag}', 'real_time_factor:=0.0',
+                          'record.flush_period:=0.05')
+        waited = time.monotonic()
+        while (not bag.exists() or bag.stat().st_size < 1 << 20) and proc.alive():
+            assert time.monotonic() - waited < 60, proc.log()
+            time.sleep(0.01)
+        time.sleep(rng.uniform(0.0, 0.5))
+        proc.proc.send_signal(signal.SIGINT)
+        if runs % 2:
+            burst = time.monotonic()
+            while proc.alive() and time.monotonic() - burst < 10:
+                time.sleep(rng.uniform(0.0, 0.02))
+                proc.proc.send_signal(signal.SIGINT)
+        where = f'run {runs} (seed {seed}): {proc.log()[-2000:]}'
+        assert proc.stop() == 0, where
+        assert 'bag closed' in proc.log() and 'Traceback' not in proc.log(), where
+        topics = read_back_completely(bag)
+        dte = [np.asarray(m.data) for _, m in topics[f'{NS}/dte']]
+        assert dte and all(d.size and d.size % 2 == 0 for d in dte), where
+        times = np.concatenate([d[0::2] for d in dte])
+        assert np.all(np.diff(times) > 0), where
+        for messages in topics.values():
+            stamps = [t for t, _ in messages]
+            assert stamps == sorted(stamps), where
+        bag.unlink()
+        runs += 1
+
+
 # -- BagWriter alone ------------------------------------------------------------------------
 FILL = textwrap.dedent("""
     import json, resource, sys
@@ -536,3 +609,47 @@ def test_bag_writer_closes_everything_written_when_a_message_cannot_be_encoded(t
     assert bag.closed and summary_of(path).statistics.message_count == 5
     with pytest.raises(BagError, match='closed after an error'):
         bag.write('/note', {'data': 'late'}, 6)
+
+
+def test_bag_writer_interrupted_in_the_middle_of_writes_closes_at_its_last_flush(tmp_path):
+    # KeyboardInterrupt (SIGALRM here) at random moments, mostly inside mcap's writer: the
+    # bag is closed at its last complete flush (BagError says so), never finished from a
+    # half-updated chunk.
+    seed = time.time_ns()
+    rng = random.Random(seed)
+    samples = np.arange(256) * 1e-4
+    raw = sample_stream_cdr(samples, np.sin(samples))
+
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGALRM, interrupt)
+    try:
+        cut = 0
+        for run in range(20):
+            path = tmp_path / f'interrupted_{run}.mcap'
+            bag = BagWriter(path, {'gear_dyn_ros': {'model': 'x'}}, flush_period=0.002)
+            bag.add_topic('/dte', 'std_msgs/msg/Float64MultiArray')
+            bag.add_topic('/note', 'std_msgs/msg/String', 'reliable')
+            try:
+                signal.setitimer(signal.ITIMER_REAL, rng.uniform(0.001, 0.01))
+                for i in range(10 ** 6):
+                    bag.write_raw('/dte', raw, i)
+                    bag.write('/note', {'data': f'step {i}'}, i)
+            except KeyboardInterrupt:
+                pass
+            signal.setitimer(signal.ITIMER_REAL, 0)
+            try:
+                bag.close()
+            except BagError as exc:
+                assert re.search('a write was interrupted.*closed properly at a complete '
+                                 'flush', str(exc)), (seed, str(exc))
+                cut += 1
+            topics = read_back_completely(path)
+            assert sum(map(len, topics.values())) == bag.messages, (seed, run)
+            assert all(len(m.data) == 512 for _, m in topics.get('/dte', [])), (seed, run)
+            path.unlink()
+        assert cut > 0, seed
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, previous)

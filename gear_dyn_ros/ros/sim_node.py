@@ -31,10 +31,18 @@ counted in ``/diagnostics`` and logged (throttled) with its length and first val
 Parameter sets refused by rclpy itself (wrong type, read-only, undeclared) count in
 ``rejected_parameters`` like those refused by the node's own checks; an empty parameter
 name is refused.
+
+SIGINT and SIGTERM only ask the node to stop: the main loop sees the request between two
+callbacks (within :data:`STOP_POLL_S`), closes the bag and exits with status 0.  A signal
+must not end the process from inside a callback: a KeyboardInterrupt raised in the middle
+of a bag write (rclpy's handlers pass SIGINT on to Python's) left mcap's writer
+half-updated, and closing it then wrote garbage or empty chunks.
 """
 
 import json
 import os
+import signal
+import threading
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -45,11 +53,12 @@ import rclpy
 from rclpy.clock import Clock as RclpyClock, ClockType
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.exceptions import ParameterNotDeclaredException
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, qos_profile_sensor_data, QoSProfile,
                        ReliabilityPolicy)
 from rclpy.serialization import serialize_message
+from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
@@ -72,6 +81,7 @@ LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 SHOWN_VALUES = 4
 MAX_TEXT = 300
+STOP_POLL_S = 0.1
 
 
 def descriptor(spec):
@@ -607,34 +617,76 @@ def interrupted(exc):
     return False
 
 
+class StopRequest:
+    """Signal handler that only records that a stop was asked for (SIGINT, SIGTERM)."""
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self):
+        self.signum = None
+        self.installed = False
+
+    def __call__(self, signum, frame):
+        self.signum = signum
+
+    def install(self):
+        """Install for SIGINT and SIGTERM (main thread only); whether it was installed."""
+        if threading.current_thread() is threading.main_thread():
+            for sig in self.SIGNALS:
+                signal.signal(sig, self)
+            self.installed = True
+        return self.installed
+
+    def ignore(self):
+        """
+        Ignore both signals from now on: the node has stopped and the process is ending.
+
+        Python's own handling would come back at interpreter exit, and one more SIGINT then
+        turned a clean exit into death by the signal (exit status -2).
+        """
+        if self.installed:
+            for sig in self.SIGNALS:
+                signal.signal(sig, signal.SIG_IGN)
+
+
 def main(args=None):
     """Entry point of ``sim_node``."""
-    rclpy.init(args=args)
-    node = None
+    stop = StopRequest()
+    # Our handlers instead of rclpy's: rclpy's shut the context down and pass SIGINT on to
+    # Python's handler, whose KeyboardInterrupt lands wherever the main thread is.
+    own = stop.install()
+    rclpy.init(args=args, signal_handler_options=(SignalHandlerOptions.NO if own else None))
+    node = executor = None
     try:
         node = SimNode()
-        rclpy.spin(node)
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while stop.signum is None and executor.context.ok():
+            executor.spin_once(timeout_sec=STOP_POLL_S)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except RuntimeError:
-        # rclpy's RCLError from a callback that was running when a signal shut the
-        # context down; anything else is re-raised.
+        # rclpy's RCLError from a callback that was running when the context was shut
+        # down (by rclpy's handlers, outside the main thread); anything else is re-raised.
         if rclpy.ok():
             raise
     except ConfigError as exc:
         print(f'sim_node: error: {exc}', flush=True)
         raise SystemExit(2)
     except Exception as exc:  # noqa: B902 - only an interrupted call is a shutdown
-        # SIGINT raises KeyboardInterrupt wherever the main thread is; inside a numba
-        # dispatcher it comes out as a SystemError caused by it.
+        # With rclpy's handlers SIGINT raises KeyboardInterrupt wherever the main thread
+        # is; inside a numba dispatcher it comes out as a SystemError caused by it.
         if not interrupted(exc):
             raise
     finally:
+        if executor is not None:
+            executor.shutdown()
         if node is not None:
             node.close()
             node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
+        stop.ignore()
 
 
 if __name__ == '__main__':
