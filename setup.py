@@ -25,7 +25,7 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'gear-dyn = gear_dyn_ros.cli:entry',
+            'gear-dyn = gear_dyn_ros.app.cli:entry',
             'sim_node = gear_dyn_ros.ros.sim_node:main',
             'ramp_demo = gear_dyn_ros.ros.ramp_demo:main',
             'sweep_commander = gear_dyn_ros.ros.sweep_commander:main',

@@ -4,7 +4,7 @@ Bag analysis benchmark: a full stepped sweep bag analyzed by ``gear-dyn analyze`
 Run: ``.venv/bin/python benchmark/bench_analyze.py``.  Builds the bag sim_node and
 sweep_commander would record for 300 steps (W 0.2-3.2, sweep up) x (1000 + 200) mesh
 periods x 32 samples per mesh period, through the same ROS-free code sim_node runs
-(:class:`~gear_dyn_ros.realtime.RealtimeSimulation` with the commander's schedule, the
+(:class:`~gear_dyn_ros.realtime.simulation.RealtimeSimulation` with the commander's schedule, the
 same CDR encoding and bag writer); then times ``gear-dyn analyze`` on it in a subprocess,
 reports its peak memory, and checks the result against the offline sweep.
 """
@@ -22,11 +22,11 @@ import numpy as np
 
 from gear_dyn_ros.analysis.results import load_result
 from gear_dyn_ros.analysis.sweep import omega_grid, sweep
-from gear_dyn_ros.bag import BagWriter, sample_stream_cdr
-from gear_dyn_ros.config import load_config
-from gear_dyn_ros.model import dimensionless_model
-from gear_dyn_ros.realtime import RealtimeSimulation
-from gear_dyn_ros.schedule import plan
+from gear_dyn_ros.bags.writer import BagWriter, sample_stream_cdr
+from gear_dyn_ros.core.config import load_config
+from gear_dyn_ros.core.model import dimensionless_model
+from gear_dyn_ros.realtime.schedule import plan
+from gear_dyn_ros.realtime.simulation import RealtimeSimulation
 
 NS = '/gear_dyn_sim'
 
@@ -71,7 +71,7 @@ def main():
         print(f'bag: {args.steps} steps x 1200 mesh periods x 32 samples, '
               f'{size / 1e6:.0f} MB, written in {t_make:.1f} s')
         t0 = time.perf_counter()
-        r = subprocess.run([sys.executable, '-m', 'gear_dyn_ros.cli', 'analyze', str(bag),
+        r = subprocess.run([sys.executable, '-m', 'gear_dyn_ros.app.cli', 'analyze', str(bag),
                             '--out', str(Path(tmp) / 'out')], capture_output=True,
                            text=True)
         wall = time.perf_counter() - t0

@@ -30,7 +30,7 @@ import time
 
 import numpy as np
 
-from gear_dyn_ros.bag import BagWriter, sample_stream_cdr
+from gear_dyn_ros.bags.writer import BagWriter, sample_stream_cdr
 
 NS = '/gear_dyn_sim'
 SPM = 32
@@ -161,7 +161,7 @@ def ramp_segments(seconds, chunk=1 << 16, swing=4.0):
 def run_analyze(bag, out, *extra):
     """Run gear-dyn analyze under /usr/bin/time -v; returns (rc, wall s, peak MB, output)."""
     timer = shutil.which('time') or '/usr/bin/time'
-    cmd = [timer, '-v', sys.executable, '-m', 'gear_dyn_ros.cli', 'analyze', str(bag),
+    cmd = [timer, '-v', sys.executable, '-m', 'gear_dyn_ros.app.cli', 'analyze', str(bag),
            '--out', str(out), *extra]
     r = subprocess.run(cmd, capture_output=True, text=True)
     peak = re.search(r'Maximum resident set size \(kbytes\): (\d+)', r.stderr)

@@ -21,11 +21,11 @@ import time
 import numpy as np
 
 from gear_dyn_ros.analysis.sweep import sweep
-from gear_dyn_ros.config import load_config
+from gear_dyn_ros.core.config import load_config
+from gear_dyn_ros.core.model import dimensionless_model
+from gear_dyn_ros.core.params import SOLVER
 from gear_dyn_ros.engine import GearSolver
 from gear_dyn_ros.engine.reference import poincare_points
-from gear_dyn_ros.model import dimensionless_model
-from gear_dyn_ros.params import SOLVER
 
 DEFAULT_STEPS = SOLVER['steps_per_natural_period'].default
 

@@ -6,10 +6,10 @@ import math
 import numpy as np
 import pytest
 
-from gear_dyn_ros.analysis.segments import analyze_bag
-from gear_dyn_ros.bag import BagWriter, sample_stream_cdr
-from gear_dyn_ros.bag_reader import read_sim_bag
-from gear_dyn_ros.params import ConfigError
+from gear_dyn_ros.bags.reader import read_sim_bag
+from gear_dyn_ros.bags.segments import analyze_bag
+from gear_dyn_ros.bags.writer import BagWriter, sample_stream_cdr
+from gear_dyn_ros.core.errors import ConfigError
 
 NS = '/gear_dyn_sim'
 B, WN, SPM = 2.5e-4, 1000.0, 16

@@ -23,7 +23,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 
-from gear_dyn_ros.bag import BagWriter, sample_stream_cdr
+from gear_dyn_ros.bags.writer import BagWriter, sample_stream_cdr
 
 FMA, JS, STR, CLK = ('std_msgs/msg/Float64MultiArray', 'sensor_msgs/msg/JointState',
                      'std_msgs/msg/String', 'rosgraph_msgs/msg/Clock')

@@ -4,9 +4,10 @@ import math
 
 import pytest
 
-from gear_dyn_ros.config import load_config, load_yaml, resolve
-from gear_dyn_ros.model import dimensionless_model
-from gear_dyn_ros.params import ConfigError, PHYSICAL
+from gear_dyn_ros.core.config import load_config, load_yaml, resolve
+from gear_dyn_ros.core.errors import ConfigError
+from gear_dyn_ros.core.model import dimensionless_model
+from gear_dyn_ros.core.params import PHYSICAL
 
 
 def test_nasa_preset_converts_with_the_papers_formulas():
@@ -113,7 +114,7 @@ def test_sample_stream_cdr_decodes_like_the_ros_message():
     from rclpy.serialization import deserialize_message
     from std_msgs.msg import Float64MultiArray
 
-    from gear_dyn_ros.bag import sample_stream_cdr
+    from gear_dyn_ros.bags.writer import sample_stream_cdr
     for n in (1, 2, 7, 1000):
         t, v = np.arange(n) * 0.25, np.linspace(-1, 1, n)
         msg = deserialize_message(sample_stream_cdr(t, v), Float64MultiArray)

@@ -3,7 +3,7 @@
 from pathlib import Path
 import re
 
-from gear_dyn_ros.params import COMMANDER, markdown_table, NODE, PHYSICAL
+from gear_dyn_ros.core.params import COMMANDER, markdown_table, NODE, PHYSICAL
 
 README = Path(__file__).resolve().parents[1] / 'README.md'
 
@@ -15,7 +15,7 @@ def test_readme_parameter_tables_match_the_spec_table():
         m = re.search(rf'<!-- params:{marker} -->\n(.*?)\n<!-- end -->', text, re.S)
         assert m, marker
         assert m.group(1) == markdown_table(table), (
-            f'README table {marker} is stale; regenerate with python -m gear_dyn_ros.params')
+            f'README table {marker} is stale; regenerate with python -m gear_dyn_ros.core.params')
 
 
 def test_readme_starts_with_exactly_the_two_commands():

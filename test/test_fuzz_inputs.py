@@ -12,9 +12,10 @@ from hypothesis import given, HealthCheck, settings, strategies as st
 import numpy as np
 import pytest
 
-from gear_dyn_ros.config import load_config
-from gear_dyn_ros.params import ConfigError, NODE, PHYSICAL
-from gear_dyn_ros.realtime import RealtimeSimulation
+from gear_dyn_ros.core.config import load_config
+from gear_dyn_ros.core.errors import ConfigError
+from gear_dyn_ros.core.params import NODE, PHYSICAL
+from gear_dyn_ros.realtime.simulation import RealtimeSimulation
 
 CFG = load_config('nasa_12_36')
 SETTINGS = settings(max_examples=60, deadline=None,

@@ -25,7 +25,7 @@ ROOT = Path(__file__).resolve().parents[1]
 PROBE = """
 import json, gear_dyn_ros
 from gear_dyn_ros.engine import GearSolver, rk4
-from gear_dyn_ros.model import Dimensionless
+from gear_dyn_ros.core.model import Dimensionless
 solver = GearSolver(Dimensionless(damping_ratio=0.1, load=0.3), 0.7, y0=(1.5, 0.0))
 solver.skip(5)
 stats = rk4.run_steps.stats

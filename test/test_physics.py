@@ -7,10 +7,10 @@ import pytest
 from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
+from gear_dyn_ros.core.model import Dimensionless
 from gear_dyn_ros.engine import GearSolver, steps_per_mesh
 from gear_dyn_ros.engine.law import _branch_coeffs, acceleration, branch_of, mesh_state
 from gear_dyn_ros.engine.law import P_LOAD
-from gear_dyn_ros.model import Dimensionless
 
 
 def relative_displacement(samples, model):

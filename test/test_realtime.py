@@ -5,9 +5,9 @@ import math
 import numpy as np
 import pytest
 
-from gear_dyn_ros.config import load_config
-from gear_dyn_ros.params import ConfigError
-from gear_dyn_ros.realtime import RealtimeSimulation
+from gear_dyn_ros.core.config import load_config
+from gear_dyn_ros.core.errors import ConfigError
+from gear_dyn_ros.realtime.simulation import RealtimeSimulation
 
 
 @pytest.fixture

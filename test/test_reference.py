@@ -15,9 +15,9 @@ import numpy as np
 import pytest
 from reference_ivp import Eq12, integrate, series
 
-from gear_dyn_ros.config import load_config
+from gear_dyn_ros.core.config import load_config
+from gear_dyn_ros.core.model import Dimensionless, physical_flank
 from gear_dyn_ros.engine import GearSolver
-from gear_dyn_ros.model import Dimensionless, physical_flank
 
 SEPARATING = {'damping_ratio': 0.05, 'load': 0.1, 'stiffness_cos': (-0.2, -0.1, -0.05),
               'te_cos': (0.01, 0.004, 0.002)}

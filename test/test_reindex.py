@@ -27,10 +27,10 @@ import pytest
 from rosbags.highlevel import AnyReader
 import yaml
 
-from gear_dyn_ros.bag import BagWriter, sample_stream_cdr
-from gear_dyn_ros.bag_reader import decode_float64_multiarray, decode_string, read_sim_bag
-from gear_dyn_ros.params import ConfigError
-from gear_dyn_ros.reindex import default_output, reindex
+from gear_dyn_ros.bags.reader import decode_float64_multiarray, decode_string, read_sim_bag
+from gear_dyn_ros.bags.reindex import default_output, reindex
+from gear_dyn_ros.bags.writer import BagWriter, sample_stream_cdr
+from gear_dyn_ros.core.errors import ConfigError
 
 NS = '/gear_dyn_sim'
 FMA, STR = 'std_msgs/msg/Float64MultiArray', 'std_msgs/msg/String'
@@ -233,7 +233,7 @@ def test_cut_bag_reindexes_to_a_complete_file_with_every_completed_chunk(layout,
             if conn.msgtype == FMA:
                 assert np.array_equal(msg.data, decode_float64_multiarray(raw))
         assert got == [(m[0], m[1], m[4]) for m in expected]
-    # gear_dyn_ros.bag_reader.
+    # gear_dyn_ros.bags.reader.
     dte = [m for m in expected if m[0] == f'{NS}/dte']
     if dte:
         bag = read_sim_bag(out)

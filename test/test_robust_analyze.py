@@ -24,9 +24,9 @@ import time
 import numpy as np
 import pytest
 
-from gear_dyn_ros import cli
-from gear_dyn_ros.bag import BagWriter, sample_stream_cdr
-from gear_dyn_ros.params import ConfigError
+from gear_dyn_ros.app import cli
+from gear_dyn_ros.bags.writer import BagWriter, sample_stream_cdr
+from gear_dyn_ros.core.errors import ConfigError
 
 ROOT = Path(__file__).resolve().parents[1]
 NS = '/gear_dyn_sim'
@@ -174,8 +174,8 @@ def test_plain_text_annotations_are_kept_and_never_stop_the_read(tmp_path):
 
 
 def test_read_sim_bag_keeps_every_annotation(tmp_path):
-    from gear_dyn_ros.analysis.segments import analyze_bag
-    from gear_dyn_ros.bag_reader import read_sim_bag
+    from gear_dyn_ros.bags.segments import analyze_bag
+    from gear_dyn_ros.bags.reader import read_sim_bag
     bag = read_sim_bag(write_bag(tmp_path / 'n.mcap', notes={0: ['not json']}))
     assert bag.damage == ''
     assert [a['index'] for a in bag.annotations if a.get('type') == 'step'] == [0, 1, 2, 3]
@@ -434,7 +434,7 @@ def write_big_sweep(path, seconds, rate=96_000, tick=0.01, steps_per_s=2.5):
     return Path(path).stat().st_size, steps
 
 
-PEAK = ('import resource, sys; from gear_dyn_ros import cli; rc = cli.main(sys.argv[1:]); '
+PEAK = ('import resource, sys; from gear_dyn_ros.app import cli; rc = cli.main(sys.argv[1:]); '
         'print("PEAK", resource.getrusage(resource.RUSAGE_SELF).ru_maxrss); sys.exit(rc)')
 
 
@@ -530,7 +530,7 @@ def _variants(base, tmp_path, rng):
 
 
 def test_seeded_fuzz_of_damaged_bags(tmp_path):
-    from gear_dyn_ros.analysis.segments import analyze_bag_file
+    from gear_dyn_ros.bags.segments import analyze_bag_file
     base = write_bag(tmp_path / 'base.mcap', (0.5, 0.6, 0.7, 0.8), chunk_size=4 * 1024)
     reference = _numbers(analyze_bag_file(base))
     rng = np.random.default_rng(20240611)
@@ -579,8 +579,8 @@ def _ramp_numbers(analysis):
 
 @pytest.mark.parametrize('kind', ['markers', 'plateaus', 'ramp'])
 def test_streaming_gives_the_numbers_of_the_whole_bag_in_memory(tmp_path, monkeypatch, kind):
-    from gear_dyn_ros import bag_reader
-    from gear_dyn_ros.analysis.segments import analyze_bag, analyze_bag_file
+    from gear_dyn_ros.bags import reader as bag_reader
+    from gear_dyn_ros.bags.segments import analyze_bag, analyze_bag_file
     if kind == 'ramp':
         path, _ = write_ramp(tmp_path / 'b.mcap')
     else:
@@ -601,7 +601,7 @@ def test_streaming_gives_the_numbers_of_the_whole_bag_in_memory(tmp_path, monkey
 
 
 def test_a_long_ramp_keeps_a_bounded_order_map_and_spills_its_points(tmp_path, monkeypatch):
-    from gear_dyn_ros.analysis import segments
+    from gear_dyn_ros.bags import segments
     path, _ = write_ramp(tmp_path / 'ramp.mcap')
     full = segments.analyze_bag_file(path).ramp
     monkeypatch.setattr(segments, 'MAX_COLUMNS', 8)
@@ -654,7 +654,7 @@ def write_late_bag(path, marker_after=1, config_after=None):
 
 
 def test_a_marker_after_its_samples_uses_the_recent_ones(tmp_path, monkeypatch):
-    from gear_dyn_ros.analysis import segments
+    from gear_dyn_ros.bags import segments
     path = write_late_bag(tmp_path / 'late.mcap')
     analysis = segments.analyze_bag_file(path)
     assert analysis.status == 'complete'
@@ -670,7 +670,7 @@ def test_a_marker_after_its_samples_uses_the_recent_ones(tmp_path, monkeypatch):
 
 
 def test_samples_before_the_model_configuration_wait_for_it(tmp_path, monkeypatch):
-    from gear_dyn_ros.analysis import segments
+    from gear_dyn_ros.bags import segments
     path = write_late_bag(tmp_path / 'cfg.mcap', marker_after=None, config_after=1)
     analysis = segments.analyze_bag_file(path)
     assert analysis.status == 'complete'

@@ -17,14 +17,14 @@ import numpy as np
 import pytest
 import yaml
 
-from gear_dyn_ros import cli
+from gear_dyn_ros.app import cli
 from gear_dyn_ros.analysis import results as res
 from gear_dyn_ros.analysis import sweep as sweep_mod
 from gear_dyn_ros.analysis.sweep import run_sweep, STAT_COLUMNS, SweepResult
-from gear_dyn_ros.config import (apply_overrides, load_config, load_yaml, MAX_BYTES,
-                                 MAX_DEPTH, MAX_NODES, parse_override, validate_config)
-from gear_dyn_ros.model import Dimensionless
-from gear_dyn_ros.params import ConfigError
+from gear_dyn_ros.core.config import (apply_overrides, load_config, load_yaml, MAX_BYTES,
+                                      MAX_DEPTH, MAX_NODES, parse_override, validate_config)
+from gear_dyn_ros.core.errors import ConfigError
+from gear_dyn_ros.core.model import Dimensionless
 
 ROOT = Path(__file__).resolve().parents[1]
 BASE = 'model: dimensionless\ndamping_ratio: 0.05\nload: 0.1\n'
@@ -187,7 +187,7 @@ def test_write_error_names_the_file_and_result_json_says_what_was_written(run_cl
     assert warm.returncode == 0, warm.stderr
     assert (tmp_path / 'warm' / 'poincare.csv').stat().st_size > 16000
     out = tmp_path / 'full'
-    r = subprocess.run([sys.executable, '-m', 'gear_dyn_ros.cli', *map(str, args), '--out',
+    r = subprocess.run([sys.executable, '-m', 'gear_dyn_ros.app.cli', *map(str, args), '--out',
                         str(out)], capture_output=True, text=True, env=_cli_env(), cwd=ROOT,
                        timeout=600, preexec_fn=_limited(12000))
     line = _one_line_exit(r, 2)

@@ -47,7 +47,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 
-from gear_dyn_ros.bag import BagError, BagWriter, sample_stream_cdr
+from gear_dyn_ros.bags.writer import BagError, BagWriter, sample_stream_cdr
 from gear_dyn_ros.ros.processes import NodeProcess, PACKAGE, ros2_run_resolve, ros_env
 
 ros = pytest.mark.ros
@@ -519,7 +519,7 @@ def test_sigint_at_random_moments_always_leaves_a_complete_bag(start_node, tmp_p
 FILL = textwrap.dedent("""
     import json, resource, sys
     import numpy as np
-    from gear_dyn_ros.bag import BagError, BagWriter, sample_stream_cdr
+    from gear_dyn_ros.bags.writer import BagError, BagWriter, sample_stream_cdr
     path, limit = sys.argv[1], int(sys.argv[2])
     resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
     bag = BagWriter(path, {'gear_dyn_ros': {'model': 'x' * 3000}}, flush_period=3600.0)

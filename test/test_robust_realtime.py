@@ -9,11 +9,11 @@ import tracemalloc
 import numpy as np
 import pytest
 
-from gear_dyn_ros.config import load_config
+from gear_dyn_ros.core.config import load_config
+from gear_dyn_ros.core.errors import ConfigError
+from gear_dyn_ros.core.model import dimensionless_model, physical_flank
 from gear_dyn_ros.engine import GearSolver
-from gear_dyn_ros.model import dimensionless_model, physical_flank
-from gear_dyn_ros.params import ConfigError
-from gear_dyn_ros.realtime import RealtimeSimulation
+from gear_dyn_ros.realtime.simulation import RealtimeSimulation
 
 CFG = load_config('nasa_12_36')
 TORQUE = 537.12

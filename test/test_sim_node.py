@@ -22,9 +22,9 @@ from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import SetBool, Trigger
 import yaml
 
-from gear_dyn_ros.config import load_config
+from gear_dyn_ros.core.config import load_config
+from gear_dyn_ros.core.model import physical_flank
 from gear_dyn_ros.engine import GearSolver
-from gear_dyn_ros.model import physical_flank
 
 pytestmark = pytest.mark.ros
 NS = '/gear_dyn_sim'
@@ -167,7 +167,7 @@ def reset_expectation(gear_file, rpm, torque, samples_per_mesh=32):
     """
     Return the reset state and how far the first sample after it may move, in SI units.
 
-    Computed from the gear-pair file alone (not through gear_dyn_ros.model).  Reset
+    Computed from the gear-pair file alone (not through gear_dyn_ros.core.model).  Reset
     (RealtimeSimulation.reset -> a new GearSolver with its default y0 =
     Dimensionless.static_dte()) puts the state at (lambda bar, lambda bar') = (1 + T bar, 0)
     at mesh phase 0, speed and torque kept: lambda = (1 + T bar) b = b + T_p / (r_p k0).

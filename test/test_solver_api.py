@@ -3,9 +3,10 @@
 import numpy as np
 import pytest
 
+from gear_dyn_ros.core.errors import ConfigError
+from gear_dyn_ros.core.model import Dimensionless
+from gear_dyn_ros.core.params import SOLVER
 from gear_dyn_ros.engine import GearSolver, steps_per_mesh
-from gear_dyn_ros.model import Dimensionless
-from gear_dyn_ros.params import ConfigError, SOLVER
 
 MODEL = Dimensionless(damping_ratio=0.05, load=0.1, stiffness_cos=(-0.2, -0.1),
                       te_cos=(0.01, 0.004))

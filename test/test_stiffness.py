@@ -5,9 +5,9 @@ import math
 import numpy as np
 import pytest
 
-from gear_dyn_ros.config import load_config, load_yaml
-from gear_dyn_ros.params import ConfigError
-from gear_dyn_ros.stiffness.commands import _flank_geometry
+from gear_dyn_ros.app.stiffness import _flank_geometry
+from gear_dyn_ros.core.config import load_config, load_yaml
+from gear_dyn_ros.core.errors import ConfigError
 from gear_dyn_ros.stiffness.fourier import fit_series
 from gear_dyn_ros.stiffness.geometry import virtual_gears
 from gear_dyn_ros.stiffness.mesh_model import estimate_mesh

@@ -1,7 +1,7 @@
 """
 gear-dyn study paper: the verdict rules on inputs of known verdict, and one coarse run.
 
-The rules of :mod:`gear_dyn_ros.analysis.study` get synthetic sweep results built so that
+The rules of :mod:`gear_dyn_ros.app.study` get synthetic sweep results built so that
 the paper's statement clearly holds, partly holds or clearly fails.  The end-to-end run
 checks that report.md says what the run's own CSV files imply.
 """
@@ -18,10 +18,10 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from gear_dyn_ros.analysis import study
-from gear_dyn_ros.analysis.study import (check_backlash, check_damping, check_forward,
-                                         check_reverse)
+from gear_dyn_ros.app import study
 from gear_dyn_ros.analysis.sweep import omega_grid, STAT_COLUMNS, SweepResult
+from gear_dyn_ros.app.study import (check_backlash, check_damping, check_forward,
+                                    check_reverse)
 
 ROOT = Path(__file__).resolve().parents[1]
 GRID = omega_grid(0.2, 2.4, 0.01)
@@ -370,7 +370,7 @@ def paper_study(tmp_path_factory):
     out = tmp_path_factory.mktemp('study') / 'study'
     env = dict(os.environ)
     env['PYTHONPATH'] = str(ROOT) + os.pathsep + env.get('PYTHONPATH', '')
-    r = subprocess.run([sys.executable, '-m', 'gear_dyn_ros.cli', 'study', 'paper', '--out',
+    r = subprocess.run([sys.executable, '-m', 'gear_dyn_ros.app.cli', 'study', 'paper', '--out',
                         str(out), '--omega', '0.4', '2.2', '0.1', '--transient', '200',
                         '--record', '40'], capture_output=True, text=True, env=env, cwd=ROOT,
                        timeout=600)

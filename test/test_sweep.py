@@ -10,9 +10,9 @@ from gear_dyn_ros.analysis.contact import event_rows, jump_rows, runs
 from gear_dyn_ros.analysis.poincare import distinct_points, response_period
 from gear_dyn_ros.analysis.results import load_result, save_result
 from gear_dyn_ros.analysis.sweep import omega_grid, run_sweep, sweep, sweep_grid
-from gear_dyn_ros.config import load_config
-from gear_dyn_ros.model import Dimensionless, dimensionless_model
-from gear_dyn_ros.params import ConfigError
+from gear_dyn_ros.core.config import load_config
+from gear_dyn_ros.core.errors import ConfigError
+from gear_dyn_ros.core.model import Dimensionless, dimensionless_model
 
 FAST = {'transient': 300, 'record': 40}
 SOFTENING = Dimensionless(damping_ratio=0.05, load=0.1, stiffness_cos=(-0.2, -0.1, -0.05),

@@ -7,11 +7,11 @@ import time
 import numpy as np
 import pytest
 
-from gear_dyn_ros.analysis.segments import analyze_bag
 from gear_dyn_ros.analysis.sweep import sweep
-from gear_dyn_ros.bag_reader import read_sim_bag
-from gear_dyn_ros.config import load_config
-from gear_dyn_ros.model import dimensionless_model, physical_flank
+from gear_dyn_ros.bags.reader import read_sim_bag
+from gear_dyn_ros.bags.segments import analyze_bag
+from gear_dyn_ros.core.config import load_config
+from gear_dyn_ros.core.model import dimensionless_model, physical_flank
 from gear_dyn_ros.ros.processes import ros2_run_resolve, ros_env
 
 pytestmark = pytest.mark.ros

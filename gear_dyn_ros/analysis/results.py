@@ -29,29 +29,13 @@ import numpy as np
 
 from .contact import EVENT_COLUMNS, event_rows, JUMP_COLUMNS, jump_rows
 from .sweep import non_finite, STAT_COLUMNS, SweepResult
-from ..params import ConfigError
+from ..core.errors import ConfigError, OutputError
 
 FORMAT = 'gear_dyn_ros.sweep/1'
 SUMMARY_COLUMNS = ('direction', 'omega') + STAT_COLUMNS
 POINCARE_COLUMNS = ('direction', 'omega', 'index', 'dte', 'dte_rate')
 #: Largest result.json that :func:`load_result` reads.
 MAX_RESULT_JSON_BYTES = 64 * 1024 * 1024
-
-
-class OutputError(OSError):
-    """
-    An output file could not be written.
-
-    ``filename`` is the file, ``strerror`` the OS error, ``note`` what was kept.
-    """
-
-    def __init__(self, code, strerror, filename, note=''):
-        super().__init__(code, strerror, str(filename))
-        self.note = note
-
-    def __str__(self):
-        note = f'; {self.note}' if self.note else ''
-        return f'{self.filename}: cannot write ({self.strerror}){note}'
 
 
 @contextlib.contextmanager

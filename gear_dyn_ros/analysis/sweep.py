@@ -21,9 +21,10 @@ import time
 import numpy as np
 
 from .summary import frequency_row, SUMMARY_STATS
+from ..core.errors import ConfigError
+from ..core.params import SOLVER
+from ..core.settings import ordered
 from ..engine.solver import GearSolver
-from ..params import ConfigError, SOLVER
-from ..schedule import ordered
 
 STAT_COLUMNS = SUMMARY_STATS + ('period',)
 DIRECTIONS = ('up', 'down')
@@ -86,9 +87,9 @@ def run_sweep(model, omegas, direction='up', settings=None, samples_per_mesh=32,
 
     Parameters
     ----------
-    model : :class:`gear_dyn_ros.model.Dimensionless`.
+    model : :class:`gear_dyn_ros.core.model.Dimensionless`.
     omegas : frequencies W; sorted ascending for 'up' and descending for 'down'.
-    settings : solver settings (see :data:`gear_dyn_ros.params.SOLVER`).
+    settings : solver settings (see :data:`gear_dyn_ros.core.params.SOLVER`).
     samples_per_mesh : phase-grid resolution (RK4 steps are a multiple of it).
     progress : callable called with 1 after each frequency, or None.
     keep_solver : also return the solver, at the end of the last frequency (to record

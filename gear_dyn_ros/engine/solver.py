@@ -38,7 +38,8 @@ from .law import (_branch_coeffs, branch_of, new_stats, O_BRANCH, O_FORCE, O_LAM
                   X_BRANCH, X_INDEX, X_LAM, X_RATE, X_SIZE, X_TAU)
 from .rk4 import _crossing_step
 from .steps import rk4_core
-from ..params import ConfigError, SOLVER
+from ..core.errors import ConfigError
+from ..core.params import SOLVER
 
 MAX_STEPS_PER_MESH = 2 ** 20
 #: Macro-grid points per natural period (tables, statistics, grazing checks).
@@ -249,13 +250,13 @@ class GearSolver:
 
     Parameters
     ----------
-    model : :class:`gear_dyn_ros.model.Dimensionless`.
+    model : :class:`gear_dyn_ros.core.model.Dimensionless`.
     omega : frequency ratio W = omega_m / omega_n (> 0).
     samples_per_mesh : samples per mesh period returned by :meth:`step` / :meth:`advance`.
     method : 'rk4' (fixed step, event-exact) or 'dopri5' (adaptive reference).
     y0 : initial (lambda bar, lambda bar'); default the static equilibrium
         (1 + T_m bar, 0), exact for constant stiffness and no transmission error.
-    options : remaining solver settings of :data:`gear_dyn_ros.params.SOLVER`
+    options : remaining solver settings of :data:`gear_dyn_ros.core.params.SOLVER`
         (steps_per_natural_period, min_steps_per_mesh, rtol, atol, poincare_phase).
     """
 

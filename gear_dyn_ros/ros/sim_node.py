@@ -1,7 +1,7 @@
 """
 ``sim_node``: the node ``gear_dyn_sim`` streams the gear dynamics in (scaled) real time.
 
-A steady wall timer drives :class:`gear_dyn_ros.realtime.RealtimeSimulation`: each tick
+A steady wall timer drives :class:`gear_dyn_ros.realtime.simulation.RealtimeSimulation`: each tick
 advances simulated time by the measured wall time x ``real_time_factor`` in one kernel
 call and publishes every sample of that interval, batched, stamped in simulated time.
 
@@ -20,7 +20,7 @@ standard service type on PyPI carries a string request, and a parameter shows th
 ``record.path`` cannot change while recording.  A recording that fails (disk full, file-size
 limit, a directory or a device as the path) ends with one error line in the log, ERROR in
 ``/diagnostics`` with the reason and ``failed`` on ``~/recording``; the bag is closed as well
-as it can be (see :mod:`gear_dyn_ros.bag`) and the simulation goes on.  ``~/recording``
+as it can be (see :mod:`gear_dyn_ros.bags.writer`) and the simulation goes on.  ``~/recording``
 (std_msgs/String, JSON ``{state, path, bytes, messages, reason, time}``, reliable,
 transient_local, depth 1) gives the state (``recording``, ``stopped``, ``failed``) at every
 change and once a second while recording; ``~/stop_recording`` after a failure acknowledges
@@ -64,10 +64,11 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import SetBool, Trigger
 
-from ..bag import BagWriter, message_fields, sample_stream_cdr
-from ..config import load_config
-from ..params import ConfigError, NODE
-from ..realtime import RealtimeSimulation
+from ..bags.writer import BagWriter, message_fields, sample_stream_cdr
+from ..core.config import load_config
+from ..core.errors import ConfigError
+from ..core.params import NODE
+from ..realtime.simulation import RealtimeSimulation
 
 STREAMS = (('dte', 'dte'), ('dte_rate', 'dte_rate'), ('contact_state', 'contact'),
            ('mesh_force', 'force'))

@@ -5,7 +5,7 @@ The node is ``gear_dyn_sweep``.  For each sweep (each direction, and each value 
 optional backlash or damping study) it sets the study parameter through sim_node's
 parameter services, jumps to the first speed, pauses sim_node, resets it to static
 equilibrium at mesh phase 0, sends the whole schedule of steps
-(:mod:`gear_dyn_ros.schedule`) as one command and the step markers as annotations (which
+(:mod:`gear_dyn_ros.realtime.schedule`) as one command and the step markers as annotations (which
 sim_node records in its bag), resumes it and follows /clock until the last step ends.
 Everything is counted in simulated time, so it works at any real-time factor.  If /clock
 stops advancing for ``timeout_s`` of wall time, sim_node is reported gone and the
@@ -30,10 +30,11 @@ from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import SetBool, Trigger
 
 from ..analysis.sweep import omega_grid
-from ..config import load_config
-from ..model import physical_flank
-from ..params import COMMANDER, ConfigError, PHYSICAL
-from ..schedule import command_schedule, plan
+from ..core.config import load_config
+from ..core.errors import ConfigError
+from ..core.model import physical_flank
+from ..core.params import COMMANDER, PHYSICAL
+from ..realtime.schedule import command_schedule, plan
 
 
 class SweepFailed(RuntimeError):

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..params import ConfigError
+from ..core.errors import ConfigError
 
 
 @dataclass

@@ -13,50 +13,9 @@ and the Method B mean mesh stiffness (c_gamma = 20 N/(mm um) on the effective fa
 from dataclasses import dataclass
 import math
 
-from ..config import check_scalars
-from ..params import ConfigError, ParamSpec
-
-GEOMETRY = {s.name: s for s in (
-    ParamSpec('name', 'str', '', 'Label', default=''),
-    ParamSpec('pinion.teeth', 'int', '', 'Pinion teeth z1', low=3, high=1000),
-    ParamSpec('gear.teeth', 'int', '', 'Gear teeth z2', low=3, high=10000),
-    ParamSpec('shaft_angle', 'float', 'deg', 'Shaft angle Sigma', default=90.0, low=1.0,
-              high=179.0),
-    ParamSpec('outer_cone_distance', 'float', 'm', 'Outer cone distance R_e', low=0.0,
-              low_open=True),
-    ParamSpec('face_width', 'float', 'm', 'Face width b', low=0.0, low_open=True),
-    ParamSpec('mean_spiral_angle', 'float', 'deg', 'Mean spiral angle beta_m', low=0.0,
-              high=60.0),
-    ParamSpec('normal_pressure_angle', 'float', 'deg', 'Normal pressure angle alpha_n',
-              low=5.0, high=40.0),
-    ParamSpec('pinion.addendum_angle', 'float', 'deg', 'Face angle - pitch angle', low=0.0,
-              high=20.0),
-    ParamSpec('gear.addendum_angle', 'float', 'deg', 'Face angle - pitch angle', low=0.0,
-              high=20.0),
-    ParamSpec('pinion.dedendum_angle', 'float', 'deg', 'Pitch angle - root angle', low=0.0,
-              high=20.0),
-    ParamSpec('gear.dedendum_angle', 'float', 'deg', 'Pitch angle - root angle', low=0.0,
-              high=20.0),
-    ParamSpec('pinion.thickness_factor', 'float', '', 'Mean normal circular tooth '
-              'thickness / (pi m_mn / 2) before backlash', default=1.0, low=0.3, high=1.7),
-    ParamSpec('gear.thickness_factor', 'float', '', 'Same for the gear', default=1.0,
-              low=0.3, high=1.7),
-    ParamSpec('backlash', 'float', 'm', 'Total normal backlash, taken off both teeth '
-              'equally (thinner teeth)', default=0.0, low=0.0),
-    ParamSpec('young_modulus', 'float', 'Pa', 'Young modulus E', default=2.068e11,
-              low=1e9),
-    ParamSpec('poisson_ratio', 'float', '', 'Poisson ratio nu', default=0.3, low=0.0,
-              high=0.5),
-    ParamSpec('pinion_torque', 'float', 'N m', 'Pinion torque of the loaded run', low=0.0,
-              low_open=True),
-    ParamSpec('ease_off.profile_crowning', 'float', 'm', 'Gap at both ends of the path of '
-              'contact (parabolic)', default=0.0, low=0.0),
-    ParamSpec('ease_off.lengthwise_crowning', 'float', 'm', 'Gap at both ends of the face '
-              '(parabolic)', default=0.0, low=0.0),
-    ParamSpec('ease_off.bias', 'float', '', 'Centre of the lengthwise crowning, fraction '
-              'of the half face from the middle (+ toward the heel)', default=0.0,
-              low=-1.0, high=1.0),
-)}
+from ..core.config import check_scalars
+from ..core.errors import ConfigError
+from ..core.params import GEOMETRY
 
 
 @dataclass(frozen=True)

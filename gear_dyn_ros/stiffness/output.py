@@ -12,7 +12,7 @@ from pathlib import Path
 
 import yaml
 
-from ..config import load_config, load_yaml, resolve
+from ..core.config import load_config, load_yaml, resolve
 
 
 def flank_entry(stiffness_fit, te_fit):

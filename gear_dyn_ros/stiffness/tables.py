@@ -27,8 +27,8 @@ import math
 
 import numpy as np
 
-from ..model import lever_arm
-from ..params import ConfigError
+from ..core.errors import ConfigError
+from ..core.model import lever_arm
 
 ANGLE_UNITS = {'rad': 1.0, 'deg': math.pi / 180.0}
 ROTATION_UNITS = {'rad': 1.0, 'mrad': 1e-3, 'urad': 1e-6, 'deg': math.pi / 180.0,

@@ -29,7 +29,7 @@ import zlib
 
 import numpy as np
 
-from .params import ConfigError
+from ..core.errors import ConfigError
 
 MAGIC = b'\x89MCAP0\r\n'
 STREAMS = ('dte', 'dte_rate', 'contact_state', 'mesh_force')

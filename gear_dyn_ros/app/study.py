@@ -18,13 +18,13 @@ import time
 
 import numpy as np
 
-from . import results as res
-from .contact import event_rows
-from .plotting import (amplitude_overlay, bifurcation_overlay, save_figure,
-                       save_sweep_plots)
-from .sweep import omega_grid, run_sweep, sweep_grid
-from ..config import load_config
-from ..model import dimensionless_model
+from ..analysis import results as res
+from ..analysis.contact import event_rows
+from ..analysis.plotting import (amplitude_overlay, bifurcation_overlay, save_figure,
+                                 save_sweep_plots)
+from ..analysis.sweep import omega_grid, run_sweep, sweep_grid
+from ..core.config import load_config
+from ..core.model import dimensionless_model
 
 INCH = 0.0254
 GEOMETRY_FILE = 'nasa_12_36_geometry.yaml'
@@ -63,7 +63,7 @@ def _backlash_config(cfg, backlash):
 
     The paper recomputes the mesh stiffness for every backlash (Fig. 25).
     """
-    from ..stiffness.commands import estimate_flank
+    from .stiffness import estimate_flank
     out = copy.deepcopy(cfg)
     out['flanks']['forward'] = estimate_flank(GEOMETRY_FILE, 'forward', backlash=backlash)
     out['backlash'] = backlash
@@ -381,7 +381,7 @@ def run_paper_study(out_dir, workers=None, progress=False, omega=(0.2, 3.5, 0.01
         if k not in done:
             done[k] = done['forward']
     t_sweeps = time.perf_counter() - t0
-    from .sweep import solver_options
+    from ..analysis.sweep import solver_options
     full = solver_options(settings)
     scales = {f'b={b}in': b * INCH for b in BACKLASH_IN}
     means = {f'b={b}in': _backlash_config(cfg, 2 * b * INCH)['flanks']['forward'][

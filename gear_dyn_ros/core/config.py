@@ -2,9 +2,9 @@
 Gear-pair files: find, load, override and validate them.
 
 A file is YAML with ``model: physical`` (gear data in SI units, converted by
-:mod:`gear_dyn_ros.model`) or ``model: dimensionless`` (the coefficients of eq. (12)
+:mod:`gear_dyn_ros.core.model`) or ``model: dimensionless`` (the coefficients of eq. (12)
 directly).  :func:`load_config` returns a plain nested dict with every default filled in,
-or raises :class:`~gear_dyn_ros.params.ConfigError` naming the key, the value and what is
+or raises :class:`~gear_dyn_ros.core.params.ConfigError` naming the key, the value and what is
 allowed.  Unknown keys are errors.
 
 Input limits (files and ``--set`` values alike; each breach is a one-line error with the
@@ -25,7 +25,8 @@ import sys
 import numpy as np
 import yaml
 
-from .params import ConfigError, DIMENSIONLESS, PHYSICAL
+from .errors import ConfigError
+from .params import DIMENSIONLESS, PHYSICAL
 
 PRESET_SUFFIX = '.yaml'
 MAX_HARMONICS = 64
@@ -341,7 +342,7 @@ def config_dirs():
     """
     dirs = [Path(d) for d in os.environ.get('GEAR_DYN_CONFIG_PATH', '').split(os.pathsep) if d]
     here = Path(__file__).resolve()
-    dirs.append(here.parents[1] / 'config')
+    dirs.append(here.parents[2] / 'config')
     prefixes = [p for p in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p]
     prefixes += [sys.prefix]
     prefixes += [str(parent) for parent in here.parents if (parent / 'share').is_dir()]

@@ -1,17 +1,15 @@
 """
 One table of parameter specifications, and the validation every entry point shares.
 
-The same :class:`ParamSpec` rows drive the gear-pair file check (:mod:`gear_dyn_ros.config`),
+The same :class:`ParamSpec` rows drive the gear-pair file check (:mod:`gear_dyn_ros.core.config`),
 the CLI's ``--set`` overrides, the ROS node's parameter descriptors and on-set callback, and
-the README's tables (``python -m gear_dyn_ros.params`` prints them).
+the README's tables (``python -m gear_dyn_ros.core.params`` prints them).
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 import math
 
-
-class ConfigError(ValueError):
-    """A configuration value or file that cannot be used; the message says why."""
+from .errors import ConfigError
 
 
 @dataclass(frozen=True)
@@ -28,7 +26,9 @@ class ParamSpec:
     choices : allowed strings for kind 'choice'.
     description : one line for descriptors and the README.
     read_only : the ROS node refuses run-time changes.
-    default : value used when a file omits the key (None: required).
+    default : value used when a file omits the key (None: required, unless ``inherit``).
+    inherit : for a node parameter, the gear-pair file key whose value it starts from
+        (the node declares it with that value; there is no default of its own).
     """
 
     name: str
@@ -42,6 +42,7 @@ class ParamSpec:
     choices: tuple = ()
     read_only: bool = False
     default: object = None
+    inherit: str = ''
 
     def allowed(self):
         """Human-readable statement of the allowed values."""
@@ -138,8 +139,51 @@ DIMENSIONLESS = _table(
               default=1.0, **POSITIVE),
 )
 
-#: Integrator and sweep settings (CLI options, result metadata).
-SOLVER = _table(
+#: Bevel-gear geometry file (``gear-dyn stiffness estimate``, ISO 10300-1 Annex A).
+GEOMETRY = _table(
+    ParamSpec('name', 'str', '', 'Label', default=''),
+    ParamSpec('pinion.teeth', 'int', '', 'Pinion teeth z1', low=3, high=1000),
+    ParamSpec('gear.teeth', 'int', '', 'Gear teeth z2', low=3, high=10000),
+    ParamSpec('shaft_angle', 'float', 'deg', 'Shaft angle Sigma', default=90.0, low=1.0,
+              high=179.0),
+    ParamSpec('outer_cone_distance', 'float', 'm', 'Outer cone distance R_e', low=0.0,
+              low_open=True),
+    ParamSpec('face_width', 'float', 'm', 'Face width b', low=0.0, low_open=True),
+    ParamSpec('mean_spiral_angle', 'float', 'deg', 'Mean spiral angle beta_m', low=0.0,
+              high=60.0),
+    ParamSpec('normal_pressure_angle', 'float', 'deg', 'Normal pressure angle alpha_n',
+              low=5.0, high=40.0),
+    ParamSpec('pinion.addendum_angle', 'float', 'deg', 'Face angle - pitch angle', low=0.0,
+              high=20.0),
+    ParamSpec('gear.addendum_angle', 'float', 'deg', 'Face angle - pitch angle', low=0.0,
+              high=20.0),
+    ParamSpec('pinion.dedendum_angle', 'float', 'deg', 'Pitch angle - root angle', low=0.0,
+              high=20.0),
+    ParamSpec('gear.dedendum_angle', 'float', 'deg', 'Pitch angle - root angle', low=0.0,
+              high=20.0),
+    ParamSpec('pinion.thickness_factor', 'float', '', 'Mean normal circular tooth '
+              'thickness / (pi m_mn / 2) before backlash', default=1.0, low=0.3, high=1.7),
+    ParamSpec('gear.thickness_factor', 'float', '', 'Same for the gear', default=1.0,
+              low=0.3, high=1.7),
+    ParamSpec('backlash', 'float', 'm', 'Total normal backlash, taken off both teeth '
+              'equally (thinner teeth)', default=0.0, low=0.0),
+    ParamSpec('young_modulus', 'float', 'Pa', 'Young modulus E', default=2.068e11,
+              low=1e9),
+    ParamSpec('poisson_ratio', 'float', '', 'Poisson ratio nu', default=0.3, low=0.0,
+              high=0.5),
+    ParamSpec('pinion_torque', 'float', 'N m', 'Pinion torque of the loaded run', low=0.0,
+              low_open=True),
+    ParamSpec('ease_off.profile_crowning', 'float', 'm', 'Gap at both ends of the path of '
+              'contact (parabolic)', default=0.0, low=0.0),
+    ParamSpec('ease_off.lengthwise_crowning', 'float', 'm', 'Gap at both ends of the face '
+              '(parabolic)', default=0.0, low=0.0),
+    ParamSpec('ease_off.bias', 'float', '', 'Centre of the lengthwise crowning, fraction '
+              'of the half face from the middle (+ toward the heel)', default=0.0,
+              low=-1.0, high=1.0),
+)
+
+#: Integrator settings (:class:`gear_dyn_ros.core.settings.IntegratorSettings`).
+INTEGRATOR = _table(
     ParamSpec('method', 'choice', '', 'Integrator', choices=('rk4', 'dopri5'),
               default='rk4'),
     ParamSpec('steps_per_natural_period', 'int', '', 'RK4 resolution: RK4 steps per mesh '
@@ -151,6 +195,22 @@ SOLVER = _table(
               default=1e-10),
     ParamSpec('atol', 'float', '', 'DOPRI5 absolute tolerance', low=1e-16, high=1e-2,
               default=1e-12),
+)
+
+#: Largest number of samples per mesh period, for every road (offline, node, commander).
+MAX_SAMPLES_PER_MESH = 4096
+
+#: Sampling settings (:class:`gear_dyn_ros.core.settings.SamplingSettings`).
+SAMPLING = _table(
+    ParamSpec('samples_per_mesh', 'int', '', 'Samples per mesh period (output grid; RK4 '
+              'steps are a multiple of it)', low=1, high=MAX_SAMPLES_PER_MESH, default=32),
+    ParamSpec('poincare_phase', 'float', 'mesh periods', 'Mesh phase of the Poincare '
+              'section, fraction of a period', low=0.0, high=1.0, high_open=True,
+              default=0.0),
+)
+
+#: Sweep-window settings (:class:`gear_dyn_ros.core.settings.WindowSettings`).
+WINDOW = _table(
     ParamSpec('transient', 'int', 'mesh periods', 'Mesh periods discarded per frequency',
               low=0, high=10 ** 7, default=1000),
     ParamSpec('record', 'int', 'mesh periods', 'Mesh periods recorded per frequency',
@@ -160,24 +220,22 @@ SOLVER = _table(
               default=32),
     ParamSpec('period_tol', 'float', '', 'Distance below which Poincare points count as '
               'one (units of b)', default=1e-6, **POSITIVE),
-    ParamSpec('poincare_phase', 'float', 'mesh periods', 'Mesh phase of the Poincare '
-              'section, fraction of a period', low=0.0, high=1.0, high_open=True,
-              default=0.0),
 )
+
+#: Every offline setting by its flat key (CLI options, result metadata).
+SOLVER = {**INTEGRATOR, **WINDOW, 'poincare_phase': SAMPLING['poincare_phase']}
 
 
 #: Parameters of the ROS node ``gear_dyn_sim`` (executable ``sim_node``).
 NODE = _table(
     ParamSpec('gear_pair', 'str', '', 'Gear-pair preset name or YAML path (physical model)',
               read_only=True, default='nasa_12_36'),
-    ParamSpec('backlash', 'float', 'm', 'Total backlash along the line of action, 2b; '
-              '0.0 keeps the gear-pair file value', low=0.0, default=0.0),
-    ParamSpec('damping_ratio', 'float', '', 'Mesh damping ratio zeta; -1.0 keeps the file '
-              'value', low=-1.0, high=1.0, high_open=True, default=-1.0),
+    replace(PHYSICAL['backlash'], inherit='backlash'),
+    replace(PHYSICAL['damping_ratio'], inherit='damping_ratio'),
     ParamSpec('real_time_factor', 'float', '', 'Simulated / wall time; 0.0 runs as fast as '
               'possible', low=0.0, high=1000.0, default=1.0),
-    ParamSpec('samples_per_mesh', 'int', '', 'Samples per mesh period on the streams',
-              low=1, high=1024, read_only=True, default=32),
+    replace(SAMPLING['samples_per_mesh'], description='Samples per mesh period on the '
+            'streams', read_only=True),
     ParamSpec('initial_speed_rpm', 'float', 'rpm', 'Pinion speed at start (sign: flank)',
               low=-1e6, high=1e6, read_only=True, default=1000.0),
     ParamSpec('initial_torque_nm', 'float', 'N m', 'Pinion torque at start', low=0.0,
@@ -241,6 +299,12 @@ COMMANDER = _table(
 )
 
 
+#: Every parameter table, by the name the README's ``<!-- params:NAME -->`` blocks use.
+TABLES = {'PHYSICAL': PHYSICAL, 'DIMENSIONLESS': DIMENSIONLESS, 'GEOMETRY': GEOMETRY,
+          'INTEGRATOR': INTEGRATOR, 'SAMPLING': SAMPLING, 'WINDOW': WINDOW, 'NODE': NODE,
+          'COMMANDER': COMMANDER}
+
+
 def markdown_table(table, columns=('name', 'kind', 'unit', 'allowed', 'default',
                                    'description')):
     """Render a spec table as a Markdown table (for the README)."""
@@ -251,7 +315,8 @@ def markdown_table(table, columns=('name', 'kind', 'unit', 'allowed', 'default',
             if col == 'allowed':
                 cells.append(spec.allowed())
             elif col == 'default':
-                cells.append('required' if spec.default is None else repr(spec.default))
+                cells.append(f'gear-pair file `{spec.inherit}`' if spec.inherit else
+                             'required' if spec.default is None else repr(spec.default))
             else:
                 cells.append(str(getattr(spec, col)))
         lines.append('| ' + ' | '.join(c.replace('|', '\\|') for c in cells) + ' |')
@@ -259,7 +324,5 @@ def markdown_table(table, columns=('name', 'kind', 'unit', 'allowed', 'default',
 
 
 if __name__ == '__main__':
-    for title, tab in (('Physical gear pair', PHYSICAL), ('Dimensionless', DIMENSIONLESS),
-                       ('Solver', SOLVER), ('sim_node', NODE),
-                       ('sweep_commander', COMMANDER)):
+    for title, tab in TABLES.items():
         print(f'### {title}\n\n{markdown_table(tab)}\n')

@@ -13,13 +13,13 @@ from pathlib import Path
 
 import numpy as np
 
-from .fourier import fit_series
-from .geometry import validate_geometry
-from .mesh_model import estimate_mesh
-from .output import flank_entry, write_fit_record, write_gear_pair
-from .tables import read_table
-from ..config import config_dirs, load_config, load_yaml
-from ..params import ConfigError
+from ..core.config import config_dirs, load_config, load_yaml
+from ..core.errors import ConfigError
+from ..stiffness.fourier import fit_series
+from ..stiffness.geometry import validate_geometry
+from ..stiffness.mesh_model import estimate_mesh
+from ..stiffness.output import flank_entry, write_fit_record, write_gear_pair
+from ..stiffness.tables import read_table
 
 
 def _plots(out, flank, phase, stiffness, k_fit, te, te_fit, label='table'):

@@ -7,7 +7,7 @@ same steps as the offline sweep.  Times are simulated seconds from the reset tha
 the sweep (the static equilibrium at mesh phase 0 of the first speed).
 
 A schedule sent to sim_node (:func:`check_schedule`, used by
-:meth:`gear_dyn_ros.realtime.RealtimeSimulation.schedule`) holds at most
+:meth:`gear_dyn_ros.realtime.simulation.RealtimeSimulation.schedule`) holds at most
 :data:`MAX_SCHEDULED` waiting entries (a sweep of 0.01 steps in W over 0.2 ... 3.5 has 331;
 checking and queueing 10,000 takes a few milliseconds) with times at most
 :data:`HORIZON_S` after the current simulated time: 31.7 years, more than any run, while
@@ -22,7 +22,8 @@ import math
 
 import numpy as np
 
-from .params import ConfigError
+from ..core.errors import ConfigError
+from ..core.settings import ordered
 
 #: Largest number of scheduled entries waiting at a time.
 MAX_SCHEDULED = 10_000
@@ -117,20 +118,12 @@ class Step:
         return out
 
 
-def ordered(values, direction):
-    """Sort values ascending ('up') or descending ('down')."""
-    if direction not in ('up', 'down'):
-        raise ConfigError(f'direction: invalid value {direction!r}; allowed: up, down')
-    v = np.sort(np.asarray(values, dtype=float))
-    return v if direction == 'up' else v[::-1]
-
-
 def plan(scales, omegas, direction, transient, record, torque, t0=0.0, sweep=0,
          reverse=False):
     """
     Plan the steps of one sweep over the frequency ratios ``omegas`` from time ``t0``.
 
-    ``scales`` (:class:`gear_dyn_ros.model.Scales` of the loaded flank) converts W to
+    ``scales`` (:class:`gear_dyn_ros.core.model.Scales` of the loaded flank) converts W to
     pinion rpm; ``reverse`` makes the speeds negative (reverse-flank motion).
     """
     steps = []

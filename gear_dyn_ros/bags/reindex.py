@@ -1,7 +1,7 @@
 """
 Rebuild a complete MCAP bag from one cut off by SIGKILL (``gear-dyn bag reindex``).
 
-A killed :class:`~gear_dyn_ros.bag.BagWriter` leaves the data up to its last flush but no
+A killed :class:`~gear_dyn_ros.bags.writer.BagWriter` leaves the data up to its last flush but no
 summary section, statistics or footer, so readers that need the summary (rosbags'
 AnyReader, mcap's ``make_reader``) read nothing from it.  :func:`reindex` reads the input
 record by record with mcap's ``StreamReader`` and copies every intact record into a new file
@@ -30,7 +30,7 @@ from mcap.records import Metadata, Schema
 from mcap.stream_reader import breakup_chunk, StreamReader
 from mcap.writer import CompressionType, Writer
 
-from .params import ConfigError
+from ..core.errors import ConfigError
 
 MAGIC = b'\x89MCAP0\r\n'
 CHUNK_SIZE = 4 * 1024 * 1024

@@ -34,7 +34,7 @@ whole mesh period on the loaded flank and the backside, checked with a bound on 
 series between grid points (:func:`series_bounds`); a stiffer contact than
 :data:`MAX_STIFFNESS_RATIO` k0 would leave fewer than 64 RK4 steps per local natural
 period at the default 1024 per natural period.  A value outside these limits is refused
-with :class:`~gear_dyn_ros.params.ConfigError` naming the key, the value and the range
+with :class:`~gear_dyn_ros.core.params.ConfigError` naming the key, the value and the range
 computed from the other values.
 """
 
@@ -45,8 +45,8 @@ import sys
 
 import numpy as np
 
-from .engine.law import P_BACK_MEAN, P_DAMP_CONTACT, P_DAMP_SEPARATION, P_LOAD, P_SIZE, P_W
-from .params import ConfigError
+from .errors import ConfigError
+from ..engine.law import P_BACK_MEAN, P_DAMP_CONTACT, P_DAMP_SEPARATION, P_LOAD, P_SIZE, P_W
 
 #: Largest |T bar| and |e bar| (units of the half backlash b); see the module doc.
 MAX_DIMENSIONLESS = 1e6
@@ -321,7 +321,7 @@ def physical_flank(cfg, flank=None, **changes):
 
     Parameters
     ----------
-    cfg : output of :func:`gear_dyn_ros.config.load_config` with ``model: physical``.
+    cfg : output of :func:`gear_dyn_ros.core.config.load_config` with ``model: physical``.
     flank : 'forward' or 'reverse'; default from the sign of ``pinion_speed``.
     changes : physical scalars to override (``backlash``, ``damping_ratio``,
         ``pinion_torque``), already validated.

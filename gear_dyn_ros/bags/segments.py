@@ -14,7 +14,7 @@ soon as the speed changes, a ramp's order map window by window (its columns aver
 pairwise once there are :data:`MAX_COLUMNS`), and a ramp's Poincare points go to a
 temporary file past :data:`SPILL` points.  Memory is bounded by one step's data, whatever
 the bag's length.  :func:`analyze_bag_file` (what ``gear-dyn analyze`` runs) reads a bag
-file this way; :func:`analyze_bag` analyzes a :class:`~gear_dyn_ros.bag_reader.SimBagData`
+file this way; :func:`analyze_bag` analyzes a :class:`~gear_dyn_ros.bags.reader.SimBagData`
 already in memory; :func:`save_analysis` writes the result files, ``result.json`` last.
 """
 
@@ -33,10 +33,10 @@ import tempfile
 
 import numpy as np
 
-from .summary import frequency_row
-from .sweep import SweepResult
-from ..bag_reader import BATCH, Block, describe_damage, SimBagStream
-from ..params import ConfigError
+from .reader import BATCH, Block, describe_damage, SimBagStream
+from ..analysis.summary import frequency_row
+from ..analysis.sweep import SweepResult
+from ..core.errors import ConfigError
 
 FORMAT = 'gear_dyn_ros.bag_analysis/1'
 #: Samples kept after they were analyzed, for step markers that come after their samples.
@@ -75,7 +75,7 @@ class BagAnalysis:
     Results grouped by study label then direction, and what the analysis met.
 
     ``status`` is 'complete', or 'partial' when ``damaged`` (regions of the file skipped,
-    see :class:`~gear_dyn_ros.bag_reader.SimBagStream`) or ``problems`` (steps or data
+    see :class:`~gear_dyn_ros.bags.reader.SimBagStream`) or ``problems`` (steps or data
     that could not be analyzed) is not empty; ``warnings`` holds every message to show
     (problems and damage included); ``notes`` every annotation that is not a step marker
     ({time, text}, or {time, data} for JSON); ``at`` the (W asked, StepWindow) nearest to
@@ -589,7 +589,7 @@ class BagAnalyzer:
     """
     Segment and reduce a sim_node bag's content in one streaming pass.
 
-    Feed it the events of :meth:`~gear_dyn_ros.bag_reader.SimBagStream.events` with
+    Feed it the events of :meth:`~gear_dyn_ros.bags.reader.SimBagStream.events` with
     :meth:`event` (or :meth:`config`, :meth:`note`, :meth:`samples`, :meth:`gap`), then
     call :meth:`finish`.  Until a step marker is seen the plateau and ramp analyses run
     alongside; a valid marker makes it a marked sweep, a plateau long enough a plateau bag.
@@ -702,7 +702,7 @@ class BagAnalyzer:
         self.notes.append(entry)
 
     def samples(self, blk):
-        """Take a :class:`~gear_dyn_ros.bag_reader.Block` of aligned samples."""
+        """Take a :class:`~gear_dyn_ros.bags.reader.Block` of aligned samples."""
         if not blk.t.size:
             return
         if not self.configs:
@@ -950,7 +950,7 @@ def analyze_bag_file(path, transient=1000, record=200, period_max=32, period_tol
 
 
 def analyze_bag(bag, transient=1000, record=200, period_max=32, period_tol=1e-6, at=()):
-    """Segment and analyze a :class:`~gear_dyn_ros.bag_reader.SimBagData` in memory."""
+    """Segment and analyze a :class:`~gear_dyn_ros.bags.reader.SimBagData` in memory."""
     an = BagAnalyzer(transient, record, period_max, period_tol, at=at, keep_windows=True)
     if getattr(bag, 'metadata_config', None):
         an.config(None, bag.metadata_config, 'metadata')
@@ -1002,7 +1002,7 @@ def _save_window(res, out, w, meta, plots):
     """Write one step window's time history, Poincare points, spectrum (and plots)."""
     if plots:
         return res.save_single_run(out, w, None, meta)
-    from .spectra import amplitude_spectrum
+    from ..analysis.spectra import amplitude_spectrum
     with np.errstate(all='ignore'):
         row, points = frequency_row(w.dte, w.dte_rate, w.contact, w.omega, w.samples_per_mesh)
         freq, order, amp = amplitude_spectrum(w.tau, w.dte, w.omega)
@@ -1034,7 +1034,7 @@ def _save_ramp(res, out, analysis, base, plots):
         fh, omega=ramp.map_omega, orders=ramp.orders, amplitude=ramp.amplitude,
         windows_per_column=np.array(ramp.windows_per_column)), True, files)
     if plots:
-        from . import plotting
+        from ..analysis import plotting
         view = ramp.plot_view()
         for name, draw in (('ramp_bifurcation.png', plotting.ramp_bifurcation),
                            ('order_map.png', plotting.order_map)):
@@ -1067,7 +1067,7 @@ def save_analysis(analysis, out_dir, plots=True, title=''):
     {'lines': summary lines, 'folders': sweep folders, 'rows': [(W, row)] of ``--at``};
     raises the first OutputError after writing all it can.
     """
-    from . import results as res
+    from ..analysis import results as res
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     _write_json(res, out / 'result.json', {'format': FORMAT, 'status': 'writing',

@@ -44,8 +44,8 @@ stops at the last sample and :attr:`RealtimeSimulation.lag_s` says how much simu
 is owed; later calls pay it back first (:meth:`RealtimeSimulation.drop_lag` forgives it).
 
 Schedules (:meth:`RealtimeSimulation.schedule`).  At most
-:data:`~gear_dyn_ros.schedule.MAX_SCHEDULED` entries wait at a time, each at most
-:data:`~gear_dyn_ros.schedule.HORIZON_S` ahead.  An entry applies at the first mesh-period
+:data:`~gear_dyn_ros.realtime.schedule.MAX_SCHEDULED` entries wait at a time, each at most
+:data:`~gear_dyn_ros.realtime.schedule.HORIZON_S` ahead.  An entry applies at the first mesh-period
 boundary at or after t_apply - half a mesh period (time-sampled: the first sample at or
 after t_apply - half a sample interval); entries whose time has passed apply at once, at
 the next such point.  Several entries due at the same point collapse into the last one (the
@@ -58,11 +58,12 @@ import math
 
 import numpy as np
 
-from .engine import GearSolver
-from .engine.solver import lowest_mesh_omega, MAX_STEPS_PER_MESH, steps_per_mesh
-from .model import max_torque, physical_flank
-from .params import ConfigError, PHYSICAL
 from .schedule import check_schedule, HORIZON_S
+from ..core.errors import ConfigError
+from ..core.model import max_torque, physical_flank
+from ..core.params import PHYSICAL
+from ..engine import GearSolver
+from ..engine.solver import lowest_mesh_omega, MAX_STEPS_PER_MESH, steps_per_mesh
 
 #: RK4 steps per mesh period above which a slow mesh is integrated in time (a table of that
 #: many steps takes 64 bytes per step while it is built: 34 MB).
@@ -194,7 +195,7 @@ class RealtimeSimulation:
         """
         Validate ``changes`` (at ``torque``) on every flank and cache what they allow.
 
-        Raises ConfigError (from :func:`~gear_dyn_ros.model.physical_flank`) and then
+        Raises ConfigError (from :func:`~gear_dyn_ros.core.model.physical_flank`) and then
         changes nothing.  Sets the largest torque the physics allows and the flanks' w_n.
         """
         scales = {name: physical_flank(self.cfg, name, pinion_torque=torque, **changes).scales
@@ -223,7 +224,7 @@ class RealtimeSimulation:
         t_max = self.torque_limit()
         if not 0.0 <= torque_nm <= t_max:
             why = '' if t_max == lim['max_torque_nm'] else (
-                ' (T bar <= 1e6 at this backlash, see gear_dyn_ros.model)')
+                ' (T bar <= 1e6 at this backlash, see gear_dyn_ros.core.model)')
             raise ConfigError(f'cmd torque: invalid value {torque_nm!r} N m; allowed: '
                               f'[0.0, {t_max!r}]{why}')
 
@@ -367,7 +368,7 @@ class RealtimeSimulation:
         t_apply - half a mesh period, as a jump (no rate limit), so a stepped sweep changes
         W exactly between whole mesh periods (time-sampled regime and past entries: module
         doc).  Everything is checked before anything is queued (sizes, times and their
-        horizon: :func:`gear_dyn_ros.schedule.check_schedule`; every speed and torque as
+        horizon: :func:`gear_dyn_ros.realtime.schedule.check_schedule`; every speed and torque as
         a command); times must not decrease.
         """
         waiting = self._queue[self._head:]

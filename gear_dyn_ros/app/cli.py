@@ -18,9 +18,10 @@ from pathlib import Path
 import re
 import sys
 
-from .config import list_presets, load_config, parse_override
-from .model import dimensionless_model
-from .params import ConfigError, SOLVER
+from ..core.config import list_presets, load_config, parse_override
+from ..core.errors import ConfigError
+from ..core.model import dimensionless_model
+from ..core.params import SOLVER
 
 DEFAULT_OMEGA = (0.2, 3.5, 0.01)
 #: Exit status: complete.
@@ -237,8 +238,8 @@ def _grid_points(specs):
 
 def cmd_sweep(args):
     """Run ``gear-dyn sweep``."""
-    from .analysis import results as res
-    from .analysis.sweep import omega_grid, sweep_grid
+    from ..analysis import results as res
+    from ..analysis.sweep import omega_grid, sweep_grid
 
     omegas = omega_grid(*args.omega)
     settings = _settings(args)
@@ -301,8 +302,8 @@ def _print_events(out):
 
 def cmd_simulate(args):
     """Run ``gear-dyn simulate``."""
-    from .analysis.results import save_single_run
-    from .engine import GearSolver
+    from ..analysis.results import save_single_run
+    from ..engine import GearSolver
 
     cfg, model, scales = _model(args)
     settings = _settings(args)
@@ -332,7 +333,7 @@ def _print_row(omega, row):
 
 def cmd_analyze(args):
     """Run ``gear-dyn analyze`` (exit status: see :data:`ANALYZE_EPILOG`)."""
-    from .analysis.segments import analyze_bag_file, save_analysis
+    from ..bags.segments import analyze_bag_file, save_analysis
 
     analysis = analyze_bag_file(args.bag, args.transient, args.record, at=args.at or ())
     if args.at and analysis.ramp is not None:
@@ -360,8 +361,8 @@ def cmd_analyze(args):
 
 def cmd_study(args):
     """Run ``gear-dyn study``."""
-    from .analysis.study import run_paper_study
-    from .analysis.sweep import omega_grid
+    from .study import run_paper_study
+    from ..analysis.sweep import omega_grid
 
     omega_grid(*args.omega)
     report = run_paper_study(args.out, args.workers, sys.stderr.isatty(), tuple(args.omega),
@@ -372,7 +373,7 @@ def cmd_study(args):
 
 def cmd_stiffness(args):
     """Run ``gear-dyn stiffness fit|estimate``."""
-    from .stiffness.commands import estimate_from_geometry, fit_tables
+    from .stiffness import estimate_from_geometry, fit_tables
 
     if args.stiffness_command == 'fit':
         path, records = fit_tables(args.tables, args.config, args.out, args.energy)
@@ -403,7 +404,7 @@ def cmd_stiffness(args):
 
 def cmd_bag(args):
     """Run ``gear-dyn bag reindex``."""
-    from .reindex import reindex
+    from ..bags.reindex import reindex
 
     if args.bag_command != 'reindex':
         raise UsageError('gear-dyn bag: error: choose reindex')
@@ -414,8 +415,8 @@ def cmd_bag(args):
 
 def cmd_plot(args):
     """Run ``gear-dyn plot``."""
-    from .analysis.plotting import save_sweep_plots
-    from .analysis.results import load_result
+    from ..analysis.plotting import save_sweep_plots
+    from ..analysis.results import load_result
 
     results, meta = load_result(args.result)
     base = args.result if args.result.is_dir() else args.result.parent

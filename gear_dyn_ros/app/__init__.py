@@ -1,0 +1,1 @@
+"""Applications: the gear-dyn CLI, the paper study, the stiffness commands."""

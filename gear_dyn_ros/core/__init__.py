@@ -1,0 +1,1 @@
+"""Core: parameter tables, settings, config loading, the physical-to-dimensionless model."""

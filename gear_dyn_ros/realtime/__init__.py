@@ -1,0 +1,1 @@
+"""ROS-free real-time simulation and command schedules (a sample source)."""
