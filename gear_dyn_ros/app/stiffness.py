@@ -8,13 +8,13 @@ samples against fit, a JSON record per flank and a gear-pair file with those fla
 
 import copy
 import json
-import math
 from pathlib import Path
 
 import numpy as np
 
 from ..core.config import config_dirs, load_config, load_yaml
 from ..core.errors import ConfigError
+from ..core.model import contact_factor
 from ..stiffness.fourier import fit_series
 from ..stiffness.geometry import validate_geometry
 from ..stiffness.mesh_model import estimate_mesh
@@ -119,7 +119,7 @@ def estimate_from_geometry(geometry_path, base, out, positions=128, slices=400,
         te_fit = fit_series(est.phase, est.ute, positions, energy)
         flanks[flank] = flank_entry(k_fit, te_fit)
         iso = vg.iso_mesh_stiffness()
-        a = math.cos(vg.alpha_n) * math.cos(vg.beta_m)
+        a = contact_factor(vg.alpha_n, vg.beta_m)
         r_p, r_g = a * vg.d_m1 / 2, a * vg.d_m2 / 2
         report[flank] = {
             'virtual_gears': dict(vg.__dict__),

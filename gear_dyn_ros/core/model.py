@@ -59,6 +59,16 @@ SCALE_MAX = sys.float_info.max / MAX_DIMENSIONLESS
 MAX_STIFFNESS_RATIO = (1024 / 64) ** 2
 
 
+def contact_factor(pressure_angle, spiral_angle):
+    """
+    Return a = cos(alpha) cos(beta) of eq. (3), the normal line of action's share (radians in).
+
+    The one place this factor is computed: the model, the table import and the geometry
+    estimate all call it.
+    """
+    return math.cos(pressure_angle) * math.cos(spiral_angle)
+
+
 @dataclass(frozen=True)
 class Dimensionless:
     """
@@ -195,8 +205,8 @@ def check_coefficients(values, flank, changes=()):
     with localcontext() as ctx:
         ctx.prec = 30
         data = values['flanks'][flank]
-        a = d(math.cos(math.radians(values['normal_pressure_angle']))
-              * math.cos(math.radians(values['spiral_angle'])))
+        a = d(contact_factor(math.radians(values['normal_pressure_angle']),
+                             math.radians(values['spiral_angle'])))
         r_p = d(values['pinion']['base_radius']) or a * d(values['pinion']['pitch_radius'])
         r_g = d(values['gear']['base_radius']) or a * d(values['gear']['pitch_radius'])
         m_eq = 1 / (r_p ** 2 / d(values['pinion']['inertia'])
@@ -335,8 +345,8 @@ def physical_flank(cfg, flank=None, **changes):
                           f'(available: {", ".join(values["flanks"])})')
     check_coefficients(values, flank, tuple(changes))
     data = values['flanks'][flank]
-    a = math.cos(math.radians(values['normal_pressure_angle'])) * math.cos(
-        math.radians(values['spiral_angle']))
+    a = contact_factor(math.radians(values['normal_pressure_angle']),
+                       math.radians(values['spiral_angle']))
     r_p = lever_arm(values, 'pinion', a)
     r_g = lever_arm(values, 'gear', a)
     m_eq = 1.0 / (r_p ** 2 / values['pinion']['inertia'] + r_g ** 2 / values['gear']['inertia'])

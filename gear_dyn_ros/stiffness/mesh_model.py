@@ -20,6 +20,7 @@ import numpy as np
 
 from .geometry import virtual_gears
 from .tooth_pair import hertz_stiffness, tooth_compliance
+from ..core.model import contact_factor
 
 
 @dataclass
@@ -92,7 +93,7 @@ def estimate_mesh(g, n_positions=128, n_slices=400, n_path=97):
     gap_face = cl * (2 * y / b - bias) ** 2
     k_min = -int(math.ceil((shift.max() + path) / vg.p_et)) - 1
     k_max = int(math.ceil(-shift.min() / vg.p_et)) + 1
-    force = g['pinion_torque'] / (math.cos(vg.alpha_n) * math.cos(vg.beta_m) * vg.d_m1 / 2)
+    force = g['pinion_torque'] / (contact_factor(vg.alpha_n, vg.beta_m) * vg.d_m1 / 2)
     theta = np.arange(n_positions) / n_positions
     out = {k: np.zeros(n_positions) for k in ('K', 'lte', 'ute', 'pairs', 'res')}
     for i, th in enumerate(theta):

@@ -28,7 +28,7 @@ import math
 import numpy as np
 
 from ..core.errors import ConfigError
-from ..core.model import lever_arm
+from ..core.model import contact_factor, lever_arm
 
 ANGLE_UNITS = {'rad': 1.0, 'deg': math.pi / 180.0}
 ROTATION_UNITS = {'rad': 1.0, 'mrad': 1e-3, 'urad': 1e-6, 'deg': math.pi / 180.0,
@@ -113,8 +113,8 @@ def read_table(path, cfg):
     col = {n: data[:, i] for i, n in enumerate(names)}
     if 'angle' not in col:
         raise ConfigError(f'{path}: column "angle" missing; columns: {", ".join(names)}')
-    a = math.cos(math.radians(cfg['normal_pressure_angle'])) * math.cos(
-        math.radians(cfg['spiral_angle']))
+    a = contact_factor(math.radians(cfg['normal_pressure_angle']),
+                       math.radians(cfg['spiral_angle']))
     z1 = cfg['pinion']['teeth']
     phase = _phase(head['angle'], col['angle'], z1, path)
     if np.any(np.diff(phase) <= 0):
