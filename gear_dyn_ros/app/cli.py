@@ -19,9 +19,10 @@ import re
 import sys
 
 from ..core.config import list_presets, load_config, parse_override
-from ..core.errors import ConfigError
+from ..core.errors import ConfigError, GearDynError
 from ..core.model import dimensionless_model
-from ..core.params import SOLVER
+from ..core.params import SAMPLING, SOLVER
+from ..core.settings import flat_settings, split_settings
 
 DEFAULT_OMEGA = (0.2, 3.5, 0.01)
 #: Exit status: complete.
@@ -60,7 +61,7 @@ def _positive_int(name):
             v = int(text)
         except ValueError:
             raise argparse.ArgumentTypeError(f'{name}: {text!r} is not an integer') from None
-        spec = SOLVER[name]
+        spec = SOLVER[name] if name in SOLVER else SAMPLING[name]
         try:
             return spec.validate(v)
         except ConfigError as exc:
@@ -93,8 +94,10 @@ def _add_model_options(p):
     _add_window_options(p, 'per frequency')
     p.add_argument('--method', choices=('rk4', 'dopri5'), default='rk4',
                    help='integrator (default rk4; dopri5 is the adaptive reference)')
-    p.add_argument('--samples-per-mesh', type=int, default=32,
-                   help='samples per mesh period (default 32)')
+    p.add_argument('--samples-per-mesh', type=_positive_int('samples_per_mesh'),
+                   default=SAMPLING['samples_per_mesh'].default,
+                   help='samples per mesh period (default %(default)s, at most '
+                        f"{SAMPLING['samples_per_mesh'].high})")
     p.add_argument('--steps-per-natural-period', type=_positive_int(
         'steps_per_natural_period'), default=1024, help='RK4 steps per natural period '
         '(default 1024)')
@@ -196,25 +199,32 @@ def _model(args, overrides=()):
 
 
 def _settings(args):
-    if not 1 <= args.samples_per_mesh <= 4096:
-        raise ConfigError(f'--samples-per-mesh: invalid value {args.samples_per_mesh!r}; '
-                          'allowed: an integer in [1, 4096]')
+    """Validate every integrator, sampling and window option once; the three objects."""
     settings = {'method': args.method, 'transient': args.transient, 'record': args.record,
-                'steps_per_natural_period': args.steps_per_natural_period}
+                'steps_per_natural_period': args.steps_per_natural_period,
+                'samples_per_mesh': args.samples_per_mesh}
     for item in args.solver:
         key, value = parse_override(item)
         if key not in SOLVER or key in settings:
             raise ConfigError(f'--solver {key}: unknown or set by its own option; allowed: '
                               + ', '.join(k for k in SOLVER if k not in settings))
-        settings[key] = SOLVER[key].validate(value)
-    return settings
+        settings[key] = value
+    return split_settings(settings)
+
+
+def _solver_dict(settings):
+    """Return the flat settings of result metadata (integrator, window, Poincare phase)."""
+    integrator, sampling, window = settings
+    return dict(flat_settings(integrator, window), poincare_phase=sampling.poincare_phase)
 
 
 def _metadata(cfg, model, scales, settings, args, extra=None):
+    solver = _solver_dict(settings)
+    sampling = settings[1]
     meta = {'config': cfg, 'model': model.as_dict(),
             'scales': scales.as_dict() if scales else None,
-            'flank': args.flank, 'solver': settings,
-            'samples_per_mesh': args.samples_per_mesh}
+            'flank': args.flank, 'solver': solver,
+            'samples_per_mesh': sampling.samples_per_mesh}
     meta.update(extra or {})
     return meta
 
@@ -254,7 +264,8 @@ def cmd_sweep(args):
         models[label] = model
         info[label] = (cfg, scales)
     args.out.mkdir(parents=True, exist_ok=True)
-    all_results = sweep_grid(models, omegas, directions, settings, args.samples_per_mesh,
+    all_results = sweep_grid(models, omegas, directions, _solver_dict(settings),
+                             settings[1].samples_per_mesh,
                              args.workers, progress=not args.no_progress and sys.stderr.isatty())
     index = []
     status = EXIT_OK
@@ -307,19 +318,18 @@ def cmd_simulate(args):
 
     cfg, model, scales = _model(args)
     settings = _settings(args)
-    solver = GearSolver(model, args.omega, args.samples_per_mesh, args.method,
-                        **{k: v for k, v in settings.items()
-                           if k not in ('method', 'transient', 'record', 'period_max',
-                                        'period_tol')})
+    integrator, sampling, window = settings
+    solver = GearSolver(model, args.omega, sampling.samples_per_mesh,
+                        poincare_phase=sampling.poincare_phase, **integrator.as_dict())
     try:
-        solver.skip(args.transient)
-        poincare, stats, samples = solver.record(args.record, samples=True)
+        solver.skip(window.transient)
+        poincare, stats, samples = solver.record(window.record, samples=True)
     except (FloatingPointError, OverflowError, ZeroDivisionError) as exc:
         raise ConfigError(f'simulate: stopped at omega = {args.omega:.6g}: {exc}; nothing '
                           'written') from None
     meta = _metadata(cfg, model, scales, settings, args, {'exact_stats': vars(stats)})
-    row = save_single_run(args.out, samples, poincare, meta, settings.get('period_max', 32),
-                          settings.get('period_tol', 1e-6))
+    row = save_single_run(args.out, samples, poincare, meta, window.period_max,
+                          window.period_tol)
     _print_row(args.omega, row)
     print(f'results in {args.out}')
     return EXIT_OK
@@ -440,7 +450,7 @@ def one_line(message, limit=MAX_MESSAGE):
 
 
 def _os_message(exc):
-    if hasattr(exc, 'note'):  # analysis.results.OutputError: names the file already
+    if hasattr(exc, 'note'):  # core.errors.OutputError: names the file already
         return str(exc)
     names = [str(f) for f in (exc.filename, exc.filename2) if f is not None]
     what = exc.strerror or str(exc)
@@ -464,8 +474,11 @@ def main(argv=None):
     except UsageError as exc:
         print(one_line(exc), file=sys.stderr)
         return EXIT_ERROR
-    except ConfigError as exc:
-        print(f'gear-dyn: error: {one_line(exc)}', file=sys.stderr)
+    except GearDynError as exc:
+        if isinstance(exc, OSError):  # OutputError: names the file and what was kept
+            print(f'gear-dyn: error: {one_line(_os_message(exc))}', file=sys.stderr)
+        else:
+            print(f'gear-dyn: error: {one_line(exc)}', file=sys.stderr)
         return EXIT_ERROR
     except OSError as exc:
         print(f'gear-dyn: error: {one_line(_os_message(exc))}', file=sys.stderr)

@@ -299,10 +299,10 @@ COMMANDER = _table(
 )
 
 
-#: Every parameter table, by the name the README's ``<!-- params:NAME -->`` blocks use.
-TABLES = {'PHYSICAL': PHYSICAL, 'DIMENSIONLESS': DIMENSIONLESS, 'GEOMETRY': GEOMETRY,
-          'INTEGRATOR': INTEGRATOR, 'SAMPLING': SAMPLING, 'WINDOW': WINDOW, 'NODE': NODE,
-          'COMMANDER': COMMANDER}
+#: Every parameter table, by the marker of its README block ``<!-- params:NAME -->``.
+TABLES = {'physical': PHYSICAL, 'dimensionless': DIMENSIONLESS, 'geometry': GEOMETRY,
+          'integrator': INTEGRATOR, 'sampling': SAMPLING, 'window': WINDOW, 'sim_node': NODE,
+          'sweep_commander': COMMANDER}
 
 
 def markdown_table(table, columns=('name', 'kind', 'unit', 'allowed', 'default',
@@ -323,6 +323,24 @@ def markdown_table(table, columns=('name', 'kind', 'unit', 'allowed', 'default',
     return '\n'.join(lines)
 
 
+def update_readme(text):
+    """Return ``text`` with every ``<!-- params:NAME -->`` block regenerated from TABLES."""
+    for name, table in TABLES.items():
+        start, end = f'<!-- params:{name} -->\n', '\n<!-- end -->'
+        i = text.find(start)
+        if i < 0:
+            raise ConfigError(f'README: no block {start.strip()} for table {name}')
+        j = text.index(end, i)
+        text = text[:i + len(start)] + markdown_table(table) + text[j:]
+    return text
+
+
 if __name__ == '__main__':
-    for title, tab in TABLES.items():
-        print(f'### {title}\n\n{markdown_table(tab)}\n')
+    import sys
+    if sys.argv[1:2] == ['--readme']:
+        from pathlib import Path
+        path = Path(sys.argv[2])
+        path.write_text(update_readme(path.read_text()))
+    else:
+        for title, tab in TABLES.items():
+            print(f'### {title}\n\n{markdown_table(tab)}\n')
