@@ -1,0 +1,1 @@
+"""Bags (a sample source): MCAP writer, streaming reader, segmentation, reindexing."""
