@@ -17,7 +17,12 @@ setup(
         ('share/' + PACKAGE + '/launch', glob('launch/*.launch.py')),
     ],
     python_requires='>=3.10',
-    install_requires=['numpy', 'scipy', 'numba', 'matplotlib', 'pyyaml', 'mcap'],
+    # Everything but ROS itself (rclpy and the message packages come from a ROS 2 install or
+    # the ros-jazzy-* wheels in requirements.txt): a pip-only install imports every non-ROS
+    # module (test/test_packaging.py).
+    install_requires=['numpy>=1.24', 'scipy>=1.10', 'numba>=0.59', 'matplotlib>=3.7',
+                      'pyyaml>=6.0', 'mcap>=1.1', 'mcap-ros2-support>=0.5', 'zstandard',
+                      'lz4'],
     zip_safe=False,
     maintainer='gear_dyn_ros maintainers',
     maintainer_email='maintainers@gear-dyn-ros.invalid',

@@ -25,15 +25,33 @@ def test_sweep_writes_tables_result_and_plots_then_plot_redraws(run_cli, tmp_pat
     assert png[:8] == b'\x89PNG\r\n\x1a\n' and before
 
 
-def test_sweep_with_set_and_grid(run_cli, tmp_path):
+@pytest.mark.parametrize('grid', [['damping_ratio=[0.01, 0.05]'], ['damping_ratio=0.01,0.05'],
+                                  ['backlash=2e-4,4e-4', 'damping_ratio=0.01,0.05']])
+def test_sweep_with_set_and_grid(run_cli, tmp_path, grid):
+    """--grid KEY=V1,V2 (the help's own example) and KEY=[V1, V2] are the same grid."""
     out = tmp_path / 'grid'
+    args = [a for g in grid for a in ('--grid', g)]
     r = run_cli('sweep', 'nasa_12_36', '--out', out, '--omega', '1.0', '1.0', '0.1',
                 '--direction', 'up', '--transient', '50', '--record', '5', '--no-plots',
-                '--set', 'pinion_torque=400.0', '--grid', 'damping_ratio=[0.01, 0.05]')
+                '--set', 'pinion_torque=400.0', *args)
     assert r.returncode == 0, r.stderr
-    assert (out / 'grid.csv').exists()
-    assert (out / 'damping_ratio=0.01' / 'summary.csv').exists()
-    assert (out / 'damping_ratio=0.05' / 'summary.csv').exists()
+    with open(out / 'grid.csv') as fh:
+        points = [row['grid_point'] for row in csv.DictReader(fh)]
+    if len(grid) == 1:
+        assert points == ['damping_ratio=0.01', 'damping_ratio=0.05']
+    else:
+        assert points == [f'backlash={b},damping_ratio={z}' for b in ('0.0002', '0.0004')
+                          for z in ('0.01', '0.05')]
+    for point in points:
+        assert (out / point / 'summary.csv').exists()
+
+
+def test_version_and_help_exit_zero(run_cli):
+    from gear_dyn_ros import __version__
+    r = run_cli('--version')
+    assert r.returncode == 0 and r.stdout.strip() == f'gear-dyn {__version__}', r
+    r = run_cli('sweep', '--help')
+    assert r.returncode == 0 and '--grid KEY=V1,V2' in r.stdout
 
 
 def test_simulate_writes_the_four_plots_and_csv(run_cli, tmp_path, literature_yaml):

@@ -18,6 +18,7 @@ from pathlib import Path
 import re
 import sys
 
+from .. import __version__
 from ..core.config import list_presets, load_config, parse_override
 from ..core.errors import ConfigError, GearDynError
 from ..core.model import dimensionless_model
@@ -110,6 +111,7 @@ def build_parser():
     """Build the argument parser of ``gear-dyn``."""
     parser = Parser(prog='gear-dyn', description='Nonlinear dynamics of a spiral bevel gear '
                     'pair with backlash (Molaie et al. 1-DOF model).')
+    parser.add_argument('--version', action='version', version=f'gear-dyn {__version__}')
     sub = parser.add_subparsers(dest='command', parser_class=Parser)
     sw = sub.add_parser('sweep', help='up/down frequency sweep: tables, result file, plots')
     _add_model_options(sw)
@@ -230,9 +232,17 @@ def _metadata(cfg, model, scales, settings, args, extra=None):
 
 
 def _grid_points(specs):
-    """[(label, [(key, value), ...]), ...] for every combination of --grid values."""
+    """
+    Return [(label, [(key, value), ...]), ...] for every combination of --grid values.
+
+    Each spec is KEY=V1,V2,... (or the YAML list KEY=[V1, V2]); values are read as YAML
+    scalars, so 2e-4 is a number.
+    """
     axes = []
     for spec in specs:
+        key, sep, text = spec.partition('=')
+        if sep and not text.strip().startswith('['):
+            spec = f'{key}=[{text}]'  # KEY=V1,V2 is the YAML list [V1, V2]
         key, values = parse_override(spec)
         if not isinstance(values, list):
             values = [values]
@@ -461,7 +471,10 @@ def main(argv=None):
     """Entry point of ``gear-dyn``; returns the exit status."""
     parser = build_parser()
     try:
-        args = parser.parse_args(argv)
+        try:
+            args = parser.parse_args(argv)
+        except SystemExit as exc:  # --help, --version: printed, status 0
+            return exc.code if isinstance(exc.code, int) else EXIT_OK
         if args.command is None:
             parser.print_help()
             return 2
