@@ -29,6 +29,8 @@
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-numba</exec_depend>
+  <exec_depend>python3-tqdm</exec_depend>
+  <!-- xarray (gear_dyn_ros.load_result) has no rosdep key: pip, see setup.py -->
   <!-- pip key; pulls mcap (and its zstd/lz4 codecs) -->
   <exec_depend>mcap-ros2-support</exec_depend>
 

@@ -36,6 +36,9 @@ PYTHON_DEPS = {
     # behind the mcap-ros2-support key) requires both
     'zstandard': ('zstandard', 'mcap-ros2-support'),
     'lz4': ('lz4', 'mcap-ros2-support'),
+    # no rosdep key exists for xarray (rosdep/python.yaml): pip only, via install_requires
+    'xarray': ('xarray', None),
+    'tqdm': ('tqdm', 'python3-tqdm'),
 }
 
 
@@ -70,7 +73,7 @@ def test_package_xml_declares_every_import():
     for path in files:
         for name in top_level_imports(path):
             key = PYTHON_DEPS[name][1] if name in PYTHON_DEPS else name
-            if key not in runtime:
+            if key is not None and key not in runtime:
                 missing.append(f'{path.relative_to(ROOT)}: {name} (key {key})')
     assert not missing, 'imports without an exec_depend in package.xml:\n' + '\n'.join(missing)
     assert 'python3-mcap-pip' not in runtime, 'not a rosdep key'
