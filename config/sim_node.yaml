@@ -2,10 +2,11 @@
 /**:
   ros__parameters:
     gear_pair: nasa_12_36          # preset name or path of a 'model: physical' file
-    backlash: 0.0                  # m, total along the line of action (2b); 0.0: file value
-    damping_ratio: -1.0            # zeta; -1.0: file value
+    # backlash and damping_ratio start from the gear-pair file's values; to override:
+    # backlash: 0.0005             # m, total along the line of action (2b)
+    # damping_ratio: 0.05          # zeta
     real_time_factor: 1.0          # 0.0: as fast as possible
-    samples_per_mesh: 32
+    samples_per_mesh: 32           # 1 .. 4096 per mesh period
     initial_speed_rpm: 1000.0      # pinion; negative: reverse flank
     initial_torque_nm: 537.12      # pinion
     max_speed_rate: 5000.0         # rpm per simulated second

@@ -419,3 +419,46 @@ def test_a_bag_of_every_type_reads_back_with_rosbags_and_mcap_ros2(tmp_path):
             msg_type, _, c, _, log_ns = topics[conn.topic]
             assert t_ns == log_ns
             check_fields(msg_type, reader.deserialize(raw, msg_type), c)
+
+
+def test_the_stream_table_pins_every_topic_name_type_qos_and_what_is_recorded():
+    """The one table of sim_node's topics, and what the bag reader derives from it."""
+    from gear_dyn_ros.bags import reader
+    from gear_dyn_ros.core.streams import RECORDED, SAMPLE_STREAMS, TOPICS
+    diag = 'diagnostic_msgs/msg/DiagnosticArray'
+    assert {t.key: (t.relative, t.msg_type, t.qos, t.role, t.recorded)
+            for t in TOPICS.values()} == {
+        'dte': ('~/dte', FMA, 'sensor', 'publish', True),
+        'dte_rate': ('~/dte_rate', FMA, 'sensor', 'publish', True),
+        'contact': ('~/contact_state', FMA, 'sensor', 'publish', True),
+        'force': ('~/mesh_force', FMA, 'sensor', 'publish', True),
+        'joint': ('~/joint_states', JS, 'sensor', 'publish', True),
+        'cmd': ('~/cmd', FMA, 'reliable', 'subscribe', True),
+        'annotations': ('~/annotations', STR, 'reliable', 'subscribe', True),
+        'events': ('~/parameter_changes', STR, 'reliable', 'publish', True),
+        'config': ('~/model_config', STR, 'reliable', 'record', True),
+        'clock': ('/clock', CLK, 'reliable', 'publish', True),
+        'recording': ('~/recording', STR, 'latched', 'publish', False),
+        'diagnostics': ('/diagnostics', diag, 'reliable', 'publish', False)}
+    assert [t.key for t in SAMPLE_STREAMS] == ['dte', 'dte_rate', 'contact', 'force']
+    assert [t.key for t in RECORDED][-1] == 'clock'
+    # The reader's names and types, as they were before they came from the table.
+    assert reader.STREAMS == ('dte', 'dte_rate', 'contact_state', 'mesh_force')
+    assert reader.ALIGNED == ('dte_rate', 'contact_state')
+    assert set(reader.KEYS) == set(reader.STREAMS) | {'model_config', 'annotations', 'cmd'}
+    assert reader.EXPECTED == dict({k: FMA for k in reader.STREAMS + ('cmd',)},
+                                   model_config=STR, annotations=STR)
+
+
+@pytest.mark.parametrize('t', [0.0, 2.5, 1e-9, 0.1 + 0.2, 1234.999999999, 86400.0 * 365,
+                               2 ** 31 - 1e-9])
+def test_stamps_round_to_the_nearest_nanosecond_and_split_like_ros(t):
+    from gear_dyn_ros.core.timebase import from_ns, from_stamp, to_ns, to_stamp
+    ns = to_ns(t)
+    assert isinstance(ns, int) and abs(ns - t * 1e9) <= 0.5
+    sec, nanosec = to_stamp(t)
+    assert sec * 1_000_000_000 + nanosec == ns and 0 <= nanosec < 1_000_000_000
+    assert from_ns(ns) == ns * 1e-9 and from_stamp(sec, nanosec) == sec + nanosec * 1e-9
+    clock = Clock()
+    clock.clock.sec, clock.clock.nanosec = sec, nanosec  # what rclpy accepts
+    assert abs(from_stamp(clock.clock.sec, clock.clock.nanosec) - t) <= 1e-9 * max(1.0, t)

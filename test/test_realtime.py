@@ -7,6 +7,8 @@ import pytest
 
 from gear_dyn_ros.core.config import load_config
 from gear_dyn_ros.core.errors import ConfigError
+from gear_dyn_ros.core.params import MAX_SAMPLES_PER_MESH
+from gear_dyn_ros.core.settings import IntegratorSettings, SamplingSettings
 from gear_dyn_ros.realtime.simulation import RealtimeSimulation
 
 
@@ -119,3 +121,43 @@ def test_bad_schedules_are_refused_whole(sim):
     with pytest.raises(ConfigError, match='cmd speed: invalid value 1.0'):
         sim.schedule([(0.2, 2000.0, 537.12), (0.3, 1.0, 537.12)])
     assert sim.scheduled == []
+
+
+@pytest.mark.parametrize('spm', [1, MAX_SAMPLES_PER_MESH])
+@pytest.mark.parametrize('rpm', [60000.0, 1000.0, 0.0])
+def test_every_samples_per_mesh_of_the_table_runs_from_standstill_to_top_speed(spm, rpm):
+    """The table's whole range [1, 4096] at the node's top speed: it runs, owing what it must."""
+    sim = RealtimeSimulation(load_config('nasa_12_36'), rpm, 537.12,
+                             SamplingSettings(samples_per_mesh=spm))
+    assert sim.samples_per_mesh == spm
+    times = np.concatenate([sim.advance(0.01).time for _ in range(3)])
+    if times.size > 1:
+        assert np.all(np.diff(times) > 0)
+        assert np.allclose(np.diff(times), sim.sample_interval(), rtol=1e-6)
+    needed = 0.03 / sim.sample_interval()
+    if needed > 3 * sim.max_samples:  # 4096 samples per mesh period at 60000 rpm
+        assert times.size == 3 * sim.max_samples and sim.lag_s > 0.0
+        assert sim.clock == sim.time
+    else:
+        assert sim.lag_s == 0.0 and abs(times.size - needed) <= 1
+        assert sim.clock == pytest.approx(0.03, rel=1e-12)
+
+
+@pytest.mark.parametrize('bad', [0, MAX_SAMPLES_PER_MESH + 1, 32.5, True])
+def test_samples_per_mesh_outside_the_table_is_refused_with_its_range(bad):
+    with pytest.raises(ConfigError, match=rf'samples_per_mesh: invalid value {bad!r}; '
+                       r'allowed: an integer in \[1, 4096\]'):
+        RealtimeSimulation(load_config('nasa_12_36'), 1000.0, 537.12, bad)
+
+
+def test_integrator_settings_reach_the_solver_and_only_rk4_is_taken():
+    integ = IntegratorSettings(steps_per_natural_period=4096, min_steps_per_mesh=256)
+    fine = RealtimeSimulation(load_config('nasa_12_36'), 1000.0, 537.12, 32, integrator=integ)
+    default = RealtimeSimulation(load_config('nasa_12_36'), 1000.0, 537.12, 32)
+    assert fine.w_low > default.w_low
+    # Finer RK4 steps: the same samples, not the same bits.
+    a, b = fine.advance(0.02).dte, default.advance(0.02).dte
+    assert np.allclose(a, b, rtol=1e-6) and not np.array_equal(a, b)
+    with pytest.raises(ConfigError, match="method: invalid value 'dopri5'; allowed: 'rk4'"):
+        RealtimeSimulation(load_config('nasa_12_36'), 1000.0, 537.12,
+                           integrator=IntegratorSettings(method='dopri5'))

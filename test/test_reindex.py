@@ -30,7 +30,7 @@ import yaml
 from gear_dyn_ros.bags.reader import decode_float64_multiarray, decode_string, read_sim_bag
 from gear_dyn_ros.bags.reindex import default_output, reindex
 from gear_dyn_ros.bags.writer import BagWriter, sample_stream_cdr
-from gear_dyn_ros.core.errors import ConfigError
+from gear_dyn_ros.core.errors import BagError
 
 NS = '/gear_dyn_sim'
 FMA, STR = 'std_msgs/msg/Float64MultiArray', 'std_msgs/msg/String'
@@ -243,7 +243,7 @@ def test_cut_bag_reindexes_to_a_complete_file_with_every_completed_chunk(layout,
             [decode_float64_multiarray(m[4])[0::2] for m in dte]))
         assert bag.configs == [(0.0, CONFIG)]
     else:
-        with pytest.raises(ConfigError, match='no messages could be read|no DTE stream'):
+        with pytest.raises(BagError, match='no messages could be read|no DTE stream'):
             read_sim_bag(out)
 
 

@@ -47,7 +47,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 
-from gear_dyn_ros.bags.writer import BagError, BagWriter, sample_stream_cdr
+from gear_dyn_ros.bags.writer import BagWriter, sample_stream_cdr
+from gear_dyn_ros.core.errors import BagError
 from gear_dyn_ros.ros.processes import NodeProcess, PACKAGE, ros2_run_resolve, ros_env
 
 ros = pytest.mark.ros
@@ -463,6 +464,39 @@ def test_diagnostics_carry_the_lag(start_node, ros_client):
 
 
 @ros
+def test_the_largest_samples_per_mesh_at_top_speed_runs_behind_and_says_so(
+        start_node, ros_client):
+    """
+    samples_per_mesh 4096 (the table's limit) at 60000 rpm: 49 million samples per second.
+
+    The node cannot keep up: every tick computes its work budget (100,000 samples) and owes
+    the rest; ``lag_s`` in /diagnostics grows, the streams go on at the pace it can take
+    (the joint states' simulated stamps advance slower than wall time).
+    """
+    node, ex = ros_client
+    diag, joint = [], []
+    node.create_subscription(DiagnosticArray, '/diagnostics', diag.append, 10)
+    node.create_subscription(JointState, f'{NS}/joint_states', joint.append,
+                             qos_profile_sensor_data)
+    proc = start_node('samples_per_mesh:=4096', 'initial_speed_rpm:=60000.0')
+
+    def lag():
+        return float({kv.key: kv.value for kv in diag[-1].status[0].values}['lag_s'])
+
+    def stamp():
+        s = joint[-1].header.stamp
+        return s.sec + s.nanosec * 1e-9
+
+    assert spin_until(ex, lambda: joint and diag and lag() > 0.01, timeout=60), proc.log()
+    lag0, sim0, wall0 = lag(), stamp(), time.monotonic()
+    assert spin_until(ex, lambda: lag() > lag0 + 0.1 and time.monotonic() > wall0 + 2.0,
+                      timeout=15), (lag0, lag())
+    assert stamp() > sim0
+    assert (stamp() - sim0) / (time.monotonic() - wall0) < 0.9
+    assert proc.alive()
+
+
+@ros
 def test_sigterm_after_a_failed_recording_exits_cleanly(start_node, ros_client):
     node, ex = ros_client
     watch = Watch(node)
@@ -519,7 +553,8 @@ def test_sigint_at_random_moments_always_leaves_a_complete_bag(start_node, tmp_p
 FILL = textwrap.dedent("""
     import json, resource, sys
     import numpy as np
-    from gear_dyn_ros.bags.writer import BagError, BagWriter, sample_stream_cdr
+    from gear_dyn_ros.bags.writer import BagWriter, sample_stream_cdr
+    from gear_dyn_ros.core.errors import BagError
     path, limit = sys.argv[1], int(sys.argv[2])
     resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
     bag = BagWriter(path, {'gear_dyn_ros': {'model': 'x' * 3000}}, flush_period=3600.0)

@@ -358,6 +358,13 @@ def test_sigint_closes_a_complete_bag_readable_by_mcap_and_rosbags(start_node, r
     assert 'serialized_metadata' in meta['rosbag2']
     k0 = load_config('nasa_12_36')['flanks']['forward']['stiffness']['mean']
     assert json.loads(meta['gear_dyn_ros']['model'])['scales']['k0'] == k0
+    # The node's recorded topics, by the keys of the stream table (unchanged since the
+    # first bags).
+    assert json.loads(meta['gear_dyn_ros']['topics']) == {
+        'dte': f'{NS}/dte', 'dte_rate': f'{NS}/dte_rate', 'contact': f'{NS}/contact_state',
+        'force': f'{NS}/mesh_force', 'joint': f'{NS}/joint_states', 'cmd': f'{NS}/cmd',
+        'annotations': f'{NS}/annotations', 'events': f'{NS}/parameter_changes',
+        'config': f'{NS}/model_config'}
     with AnyReader([Path(bag)]) as reader:
         counts = {c.topic: c.msgcount for c in reader.connections}
         assert counts[f'{NS}/dte'] == len(dte)
@@ -365,6 +372,16 @@ def test_sigint_closes_a_complete_bag_readable_by_mcap_and_rosbags(start_node, r
         n = sum(len(reader.deserialize(raw, c.msgtype).data) // 2
                 for c, _, raw in reader.messages(connections=conn))
         assert n == times.size
+    # The demo's summary reads the bag through the package's own reader: the same content.
+    from gear_dyn_ros.ros.ramp_demo import summarize
+    summary = summarize(bag)
+    assert summary['damage'] == ''
+    assert summary['messages'] == {t: len(m) for t, m in topics.items()}
+    assert summary['simulated_s'] == times[-1] and summary['samples'] == times.size
+    contact = np.concatenate([np.asarray(m.data)[1::2]
+                              for _, m in topics[f'{NS}/contact_state']])
+    assert summary['frac_drive'] == pytest.approx(np.mean(contact == 1.0), abs=1e-12)
+    assert summary['dte_max_m'] == max(np.asarray(m.data)[1::2].max() for _, m in dte)
 
 
 def recording_node(start_node, ros_client, bag, clock_messages):
@@ -470,6 +487,66 @@ def test_installed_launch_file_starts_sim_node_named_streaming_with_its_params_f
         assert proc.alive()
     finally:
         proc.stop()
+
+
+def get_parameters(node, ex, names):
+    """Values and descriptors of sim_node's parameters ``names``, through its services."""
+    from rclpy.parameter import parameter_value_to_python
+    client = AsyncParameterClient(node, 'gear_dyn_sim')
+    assert spin_until(ex, client.services_are_ready, timeout=30)
+    values, descriptors = client.get_parameters(names), client.describe_parameters(names)
+    assert spin_until(ex, lambda: values.done() and descriptors.done(), timeout=10)
+    return ({n: parameter_value_to_python(v) for n, v in zip(names, values.result().values)},
+            dict(zip(names, descriptors.result().descriptors)))
+
+
+def test_backlash_and_damping_start_from_the_gear_pair_file_and_descriptors_follow_the_table(
+        start_node, ros_client):
+    from gear_dyn_ros.core.params import NODE
+    from gear_dyn_ros.ros.parameters import TYPES
+    node, ex = ros_client
+    start_node()
+    values, descriptors = get_parameters(node, ex, list(NODE))
+    cfg = load_config('nasa_12_36')
+    # ros2 param get shows the values in use: the file's, no sentinel.
+    assert values['backlash'] == cfg['backlash']
+    assert values['damping_ratio'] == cfg['damping_ratio']
+    for name, spec in NODE.items():
+        d = descriptors[name]
+        assert (d.read_only, d.type) == (spec.read_only, TYPES[spec.kind]), name
+        assert spec.allowed() in d.description, name
+        if not spec.inherit:
+            assert values[name] == spec.default, name
+    assert 'gear-pair file' in descriptors['backlash'].description
+
+
+def test_overridden_backlash_and_damping_are_the_model_from_the_start(start_node, tmp_path):
+    bag = tmp_path / 'override.mcap'
+    proc = start_node(f'record.path:={bag}', 'backlash:=0.0005', 'damping_ratio:=0.05')
+    deadline = time.monotonic() + 60
+    while 'running' not in proc.log() and proc.alive() and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert 'running' in proc.log(), proc.log()
+    assert proc.stop(signal.SIGINT) == 0
+    with open(bag, 'rb') as fh:
+        meta = {m.name: m.metadata for m in make_reader(fh).iter_metadata()}
+    params = json.loads(meta['gear_dyn_ros']['node_parameters'])
+    assert (params['backlash'], params['damping_ratio']) == (0.0005, 0.05)
+    model = json.loads(meta['gear_dyn_ros']['model'])
+    assert model['changes'] == {'backlash': 0.0005, 'damping_ratio': 0.05}
+    assert model['scales']['half_backlash'] == 0.00025
+
+
+@pytest.mark.parametrize('param, reason', [
+    ('real_time_factor:=2', 'real_time_factor: wrong type'),
+    ('backlash:=-0.001', 'backlash: invalid value -0.001'),
+    ('samples_per_mesh:=4097',
+     'samples_per_mesh: invalid value 4097; allowed: an integer in [1, 4096]')])
+def test_bad_start_parameters_exit_2_with_the_reason(start_node, param, reason):
+    proc = start_node(param)
+    assert proc.proc.wait(60) == 2
+    assert reason in proc.log(), proc.log()
+    assert 'Traceback' not in proc.log()
 
 
 def test_unknown_gear_pair_exits_2_with_the_reason(start_node):

@@ -98,6 +98,10 @@ def test_bad_commander_parameters_exit_2(ros_prefix):
     assert 'damping_ratio: invalid value 2.0' in r.stderr
     r = run_commander(ros_prefix, ['start:=2.0', 'stop:=1.0'])
     assert r.returncode == 2 and 'stop 1.0 is below start 2.0' in r.stderr
+    # Declared from the COMMANDER table: a float written as an integer is a wrong type.
+    r = run_commander(ros_prefix, ['start:=1'])
+    assert r.returncode == 2 and 'start: wrong type' in r.stderr, r.stderr
+    assert 'Traceback' not in r.stderr
 
 
 def test_markers_are_json_with_the_step_windows(ros_prefix, start_node, tmp_path):

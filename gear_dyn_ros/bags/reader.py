@@ -14,6 +14,10 @@ Sample streams are decoded straight from their CDR bytes with numpy, which also 
 written by other writers (any labels, either byte order).
 
 :func:`read_sim_bag` gathers everything into one :class:`SimBagData` (small bags, tests).
+
+Which topics are read, and their types, come from sim_node's table
+(:data:`gear_dyn_ros.core.streams.TOPICS`); a bag that cannot be read at all raises
+:class:`~gear_dyn_ros.core.errors.BagError`.
 """
 
 from collections import deque, namedtuple
@@ -29,17 +33,24 @@ import zlib
 
 import numpy as np
 
-from ..core.errors import ConfigError
+from ..core.errors import BagError
+from ..core.streams import SAMPLE_STREAMS, TOPICS
+from ..core.timebase import from_ns
 
 MAGIC = b'\x89MCAP0\r\n'
-STREAMS = ('dte', 'dte_rate', 'contact_state', 'mesh_force')
-#: Streams aligned on the DTE stream's sample times.
-ALIGNED = ('dte_rate', 'contact_state')
-KEYS = STREAMS + ('model_config', 'annotations', 'cmd')
-FLOAT_ARRAY = 'std_msgs/msg/Float64MultiArray'
-STRING = 'std_msgs/msg/String'
-EXPECTED = dict({k: FLOAT_ARRAY for k in STREAMS + ('cmd',)}, model_config=STRING,
-                annotations=STRING)
+#: The sample streams, by the last segment of their topic (sim_node's table,
+#: :data:`gear_dyn_ros.core.streams.TOPICS`).
+STREAMS = tuple(t.suffix for t in SAMPLE_STREAMS)
+DTE, RATE, CONTACT = (TOPICS[k].suffix for k in ('dte', 'dte_rate', 'contact'))
+CONFIG, NOTES, CMD = (TOPICS[k].suffix for k in ('config', 'annotations', 'cmd'))
+#: Streams aligned on the DTE stream's sample times: the other sample streams analyzed.
+ALIGNED = tuple(t.suffix for t in SAMPLE_STREAMS if t.analyzed and t.suffix != DTE)
+#: Sample streams decoded (the others are only counted).
+DECODED = (DTE,) + ALIGNED
+#: Every topic the reader takes, by suffix: the sample streams and the other analyzed ones.
+KEYS = STREAMS + tuple(t.suffix for t in TOPICS.values() if t.analyzed and not t.sample)
+#: Message type expected on each of them.
+EXPECTED = {t.suffix: t.msg_type for t in TOPICS.values() if t.suffix in KEYS}
 #: Messages held back to put them in log-time order.
 REORDER = 64
 #: Samples per block of aligned samples (a block may be one message longer).
@@ -242,10 +253,10 @@ class _Scanner:
         hour = 3600 * 10 ** 9
         if times is not None and times[0] <= times[1] and times[1] - times[0] <= hour and (
                 self.last_ns is None or abs(times[0] - self.last_ns) <= hour):
-            entry['t_start'], entry['t_end'] = times[0] * 1e-9, times[1] * 1e-9
+            entry['t_start'], entry['t_end'] = from_ns(times[0]), from_ns(times[1])
         else:
             if self.last_ns is not None:
-                entry['t_start'] = self.last_ns * 1e-9
+                entry['t_start'] = from_ns(self.last_ns)
             self.open.append(entry)
         return ('damage', entry)
 
@@ -342,7 +353,7 @@ class _Scanner:
             return None
         if self.open:
             for entry in self.open:
-                entry['t_end'] = log_ns * 1e-9
+                entry['t_end'] = from_ns(log_ns)
             self.open.clear()
         self.last_ns = log_ns if self.last_ns is None else max(self.last_ns, log_ns)
         return ('message', log_ns, cid, data)
@@ -452,7 +463,7 @@ class _Aligner:
     """The DTE stream's samples with the rate and contact state at the same times."""
 
     def __init__(self):
-        keys = ('dte',) + ALIGNED
+        keys = DECODED
         self.queues = {k: deque() for k in keys}
         self.queued = dict.fromkeys(keys, 0)
         self.last = dict.fromkeys(keys, -math.inf)
@@ -499,14 +510,14 @@ class _Aligner:
         return vals
 
     def _ready(self, final):
-        q = self.queues['dte']
+        q = self.queues[DTE]
         while q:
             t, v = q[0]
-            if not final and self.queued['dte'] <= LAG and any(
+            if not final and self.queued[DTE] <= LAG and any(
                     k in self.expected and self.last[k] < t[-1] for k in ALIGNED):
                 break
-            self._drop('dte')
-            self.out.append((t, v, self._match('dte_rate', t), self._match('contact_state', t)))
+            self._drop(DTE)
+            self.out.append((t, v, self._match(RATE, t), self._match(CONTACT, t)))
             self.out_n += t.size
         for k in ALIGNED:
             while self.queued[k] > 2 * LAG:
@@ -554,7 +565,7 @@ class SimBagStream:
         if key is None:
             return
         ns = ch.topic.rstrip('/')[:-len(key) - 1]
-        if self.namespace is None and key in STREAMS + ('model_config',):
+        if self.namespace is None and key in STREAMS + (CONFIG,):
             self.namespace = ns
         if self.namespace is not None and ns != self.namespace:
             self.ignored[ch.topic] = f'not of the node {self.namespace or "/"}'
@@ -582,7 +593,7 @@ class SimBagStream:
                              'topic': topic})
 
     def _samples(self, key, data):
-        if key == 'mesh_force':  # not analyzed: not decoded
+        if key not in DECODED:  # not analyzed: only counted
             self.present.add(key)
             return
         arr = decode_float64_multiarray(data)
@@ -600,7 +611,7 @@ class SimBagStream:
                              f'(to {self._aligner.last[key]:.9g} s)')
         self._aligner.push(key, t, v)
         self.present.add(key)
-        if key == 'dte':
+        if key == DTE:
             self.last_sample = float(t[-1])
 
     def _dispatch(self, item):
@@ -621,24 +632,24 @@ class SimBagStream:
         key = self._keys.get(cid)
         if key is None:
             return
-        t = log_ns * 1e-9
+        t = from_ns(log_ns)
         try:
             if key in STREAMS:
                 self._samples(key, data)
                 yield from self._blocks()
-            elif key == 'model_config':
+            elif key == CONFIG:
                 text = decode_string(data, 'replace')
                 yield from self._blocks(flush=True)
                 yield ('config', t, text, ch.topic)
-            elif key == 'annotations':
+            elif key == NOTES:
                 text = decode_string(data, 'replace')
                 yield from self._blocks(flush=True)
                 yield ('note', t, text)
-            else:
+            elif key == CMD:
                 yield ('cmd', t, decode_float64_multiarray(data)[:64].tolist())
         except (ValueError, struct.error) as exc:
             self._undecodable(ch.topic, t, exc)
-            if key == 'dte':
+            if key == DTE:
                 yield from self._blocks(flush=True)
                 yield ('gap', t)
 
@@ -650,12 +661,12 @@ class SimBagStream:
         description as text; t is None for the bag's ``gear_dyn_ros`` metadata record,
         which applies from the start); ``('note', t, text)`` (an annotation); ``('cmd', t,
         values)``; ``('gap', t)`` (damage: samples are missing after log time t, which may
-        be None).  Raises ConfigError only when the file cannot be opened.
+        be None).  Raises :class:`BagError` only when the file cannot be read.
         """
         try:
             fh = open(self.path, 'rb')
         except OSError as exc:
-            raise ConfigError(f'{self.path}: cannot open ({exc.strerror})') from None
+            raise BagError(f'{self.path}: cannot open ({exc.strerror})') from None
         with fh:
             try:
                 self.size = os.fstat(fh.fileno()).st_size
@@ -680,9 +691,9 @@ class SimBagStream:
                 while heap:
                     yield from self._dispatch(heapq.heappop(heap))
             except IsADirectoryError:
-                raise ConfigError(f'{self.path}: is a directory, not a bag file') from None
+                raise BagError(f'{self.path}: is a directory, not a bag file') from None
             except OSError as exc:
-                raise ConfigError(f'{self.path}: cannot read ({exc.strerror})') from None
+                raise BagError(f'{self.path}: cannot read ({exc.strerror})') from None
         yield from self._blocks(final=True)
         self._finish()
 
@@ -701,18 +712,18 @@ class SimBagStream:
                                  'at times without a DTE sample ignored')
 
     def check(self):
-        """Raise ConfigError when nothing was read or there are no DTE samples."""
+        """Raise :class:`BagError` when nothing was read or there are no DTE samples."""
         if not self.topics:
-            raise ConfigError(f'{self.path}: no messages could be read'
-                              + (f' ({self.damage_text()})' if self.damaged else ''))
-        if 'dte' not in self.present:
-            dte = [t for t in self.topics if _topic_key(t) == 'dte' and t not in self.ignored]
+            raise BagError(f'{self.path}: no messages could be read'
+                           + (f' ({self.damage_text()})' if self.damaged else ''))
+        if DTE not in self.present:
+            dte = [t for t in self.topics if _topic_key(t) == DTE and t not in self.ignored]
             if dte:
-                raise ConfigError(f'{self.path}: no DTE stream (no samples on {dte[0]})')
+                raise BagError(f'{self.path}: no DTE stream (no samples on {dte[0]})')
             why = ''.join(f'; {t} {w}' for t, w in self.ignored.items()
-                          if _topic_key(t) == 'dte')
-            raise ConfigError(f'{self.path}: no DTE stream (topic ending in /dte); topics '
-                              f'found: {", ".join(sorted(self.topics)) or "none"}{why}')
+                          if _topic_key(t) == DTE)
+            raise BagError(f'{self.path}: no DTE stream (topic ending in /{DTE}); topics '
+                           f'found: {", ".join(sorted(self.topics)) or "none"}{why}')
 
     def damage_text(self):
         """One line describing the damaged regions ('' when none)."""
@@ -787,7 +798,7 @@ def read_sim_bag(path):
     """
     Read a whole sim_node bag into memory; see :class:`SimBagData`.
 
-    Raises ConfigError when the file cannot be read at all, has no DTE stream or no model
+    Raises :class:`BagError` when the file cannot be read at all, has no DTE stream or no model
     configuration.  For long bags use :class:`SimBagStream` (what ``gear-dyn analyze``
     does), whose memory does not grow with the bag.
     """
@@ -820,11 +831,11 @@ def read_sim_bag(path):
             commands.append((event[1], event[2]))
     stream.check()
     if not configs and metadata_config is None:
-        raise ConfigError(f'{path}: no model configuration (topic ending in /model_config); '
-                          'the bag was not written by sim_node or lost its start')
+        raise BagError(f'{path}: no model configuration (topic ending in /{CONFIG}); '
+                       'the bag was not written by sim_node or lost its start')
     t = np.concatenate([b.t for b in blocks])
-    streams = {'dte': np.concatenate([b.dte for b in blocks])}
-    for key, i in (('dte_rate', 2), ('contact_state', 3)):
+    streams = {DTE: np.concatenate([b.dte for b in blocks])}
+    for key, i in ((RATE, 2), (CONTACT, 3)):
         if key in stream.present:
             streams[key] = np.concatenate([b[i] for b in blocks])
     return SimBagData(t, streams, configs, annotations, commands, stream.damage_text(),

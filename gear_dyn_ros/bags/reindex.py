@@ -30,7 +30,8 @@ from mcap.records import Metadata, Schema
 from mcap.stream_reader import breakup_chunk, StreamReader
 from mcap.writer import CompressionType, Writer
 
-from ..core.errors import ConfigError
+from ..core.errors import BagError, ConfigError
+from ..core.timebase import from_ns
 
 MAGIC = b'\x89MCAP0\r\n'
 CHUNK_SIZE = 4 * 1024 * 1024
@@ -80,7 +81,7 @@ class ReindexReport:
         if self.messages:
             per_topic = ', '.join(f'{t} {n}' for t, n in self.topics.items())
             first = (f'{self.out}: {self.messages} messages recovered, log time '
-                     f'{self.start_ns * 1e-9:.6f} .. {self.end_ns * 1e-9:.6f} s; {per_topic}')
+                     f'{from_ns(self.start_ns):.6f} .. {from_ns(self.end_ns):.6f} s; {per_topic}')
         else:
             first = (f'{self.out}: no messages recovered ({len(self.topics)} channels, '
                      f'{len(self.metadata)} metadata records)')
@@ -225,20 +226,20 @@ def _open_input(path):
     try:
         fh = open(path, 'rb')
     except FileNotFoundError:
-        raise ConfigError(f'{path}: no such file') from None
+        raise BagError(f'{path}: no such file') from None
     except IsADirectoryError:
-        raise ConfigError(f'{path}: is a folder, not an MCAP file') from None
+        raise BagError(f'{path}: is a folder, not an MCAP file') from None
     except OSError as exc:
-        raise ConfigError(f'{path}: cannot read ({exc.strerror})') from None
+        raise BagError(f'{path}: cannot read ({exc.strerror})') from None
     try:
         magic = fh.read(len(MAGIC))
     except OSError as exc:
         fh.close()
-        raise ConfigError(f'{path}: cannot read ({exc.strerror})') from None
+        raise BagError(f'{path}: cannot read ({exc.strerror})') from None
     if magic != MAGIC:
         fh.close()
-        raise ConfigError(f'{path}: not an MCAP file ('
-                          + ('empty file)' if not magic else 'no MCAP magic at the start)'))
+        raise BagError(f'{path}: not an MCAP file ('
+                       + ('empty file)' if not magic else 'no MCAP magic at the start)'))
     fh.seek(0)
     return fh
 
@@ -258,8 +259,8 @@ def _copy(fh, writer_for, report):
             end = fh.tell()
             if copier is None:
                 if not isinstance(record, Header):
-                    raise ConfigError(f'{report.source}: no header record at the start '
-                                      f'(found {type(record).__name__})')
+                    raise BagError(f'{report.source}: no header record at the start '
+                                   f'(found {type(record).__name__})')
                 copier = _Copier(writer_for(record), record, report)
             elif isinstance(record, DataEnd):
                 report.data_complete = True
@@ -275,18 +276,18 @@ def _copy(fh, writer_for, report):
                 copier.add(record)
             report.intact_end = end
     except UnsupportedCompressionError as exc:
-        raise ConfigError(f'{report.source}: {exc} (install its Python package)') from None
-    except ConfigError:
+        raise BagError(f'{report.source}: {exc} (install its Python package)') from None
+    except BagError:
         raise
     except OSError as exc:
-        raise ConfigError(f'{report.source}: I/O error while copying it to {report.out} '
-                          f'({exc.strerror or exc})') from None
+        raise BagError(f'{report.source}: I/O error while copying it to {report.out} '
+                       f'({exc.strerror or exc})') from None
     except Exception as exc:  # noqa: B902 - a torn file fails in many ways
         error = exc
     if copier is None:
         reason = _describe(error)
-        raise ConfigError(f'{report.source}: no complete header record (the file ends at byte '
-                          f'{report.size}; {reason})')
+        raise BagError(f'{report.source}: no complete header record (the file ends at byte '
+                       f'{report.size}; {reason})')
     if error is None:
         report.complete = True
     else:
@@ -301,9 +302,10 @@ def reindex(path, out=None):
     """
     Write a complete MCAP file with every intact record of ``path``; return a report.
 
-    ``out`` defaults to :func:`default_output`.  Raises ConfigError (and leaves no output)
-    when the input is missing, unreadable, not an MCAP file or has no complete header, or
-    when ``out`` exists already.
+    ``out`` defaults to :func:`default_output`.  Raises :class:`BagError` (and leaves no
+    output) when the input is missing, unreadable, not an MCAP file or has no complete
+    header, or the output cannot be written; :class:`ConfigError` when ``out`` exists
+    already (it is never replaced).
     """
     path = Path(path)
     out = Path(out) if out is not None else default_output(path)
@@ -320,7 +322,7 @@ def reindex(path, out=None):
                 fd, tmp = tempfile.mkstemp(prefix=f'.{out.name}.', suffix='.tmp',
                                            dir=out.parent)
             except OSError as exc:
-                raise ConfigError(f'{out}: cannot write ({exc.strerror})') from None
+                raise BagError(f'{out}: cannot write ({exc.strerror})') from None
             state['tmp'] = tmp
             state['fh'] = os.fdopen(fd, 'wb')
             os.fchmod(fd, 0o666 & ~_umask())  # mkstemp's 0600 -> what open() would give
@@ -339,7 +341,7 @@ def reindex(path, out=None):
             state['fh'].close()
             _move_into_place(state['tmp'], out, exists)
         except OSError as exc:
-            raise ConfigError(f'{out}: cannot write ({exc.strerror})') from None
+            raise BagError(f'{out}: cannot write ({exc.strerror})') from None
         finally:
             if 'fh' in state:
                 state['fh'].close()

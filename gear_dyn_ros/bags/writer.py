@@ -16,8 +16,8 @@ is cut back to the end of a complete flush (the last one, or an earlier one if t
 does not fit there) and closed properly there (rosbag2 record, summary, statistics), so
 at most about two flush periods are lost; where even that fails (nothing can be written)
 the file is cut back to the last flush and its handle closed, and nothing more is written.
-The method that met the error raises :class:`BagError` with the reason and what was kept;
-the writer is closed from then on.
+The method that met the error raises :class:`~gear_dyn_ros.core.errors.BagError` with the
+reason and what was kept; the writer is closed from then on.
 
 A write, flush or registration cut short by an exception that is not an error of the write
 (KeyboardInterrupt from a signal, for one) leaves mcap's writer half-updated: a record whose
@@ -42,6 +42,8 @@ import time
 from mcap.writer import CompressionType, Writer
 from mcap_ros2._dynamic import serialize_dynamic
 import numpy as np
+
+from ..core.errors import BagError
 
 SEPARATOR = '=' * 80
 
@@ -174,10 +176,6 @@ def message_fields(msg):
     if isinstance(msg, (list, tuple, array.array, np.ndarray)):
         return [message_fields(v) for v in msg]
     return msg
-
-
-class BagError(Exception):
-    """Writing a bag failed; the message says why and what the file holds now."""
 
 
 class _Sink:

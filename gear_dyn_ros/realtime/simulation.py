@@ -61,7 +61,8 @@ import numpy as np
 from .schedule import check_schedule, HORIZON_S
 from ..core.errors import ConfigError
 from ..core.model import max_torque, physical_flank
-from ..core.params import PHYSICAL
+from ..core.params import NODE, PHYSICAL
+from ..core.settings import IntegratorSettings, SamplingSettings
 from ..engine import GearSolver
 from ..engine.solver import lowest_mesh_omega, MAX_STEPS_PER_MESH, steps_per_mesh
 
@@ -72,6 +73,8 @@ TABLE_STEPS = 2 ** 19
 MAX_SAMPLES = 100_000
 #: Default largest number of RK4 steps (tabulated or direct) one advance integrates.
 MAX_STEPS = 2 ** 20
+#: The command limits, rows of the node's parameter table.
+LIMITS = ('min_speed_rpm', 'max_speed_rpm', 'max_torque_nm')
 #: Shortest sample interval (s): sample stamps are integer nanoseconds, and a float64
 #: clock keeps 1 ns resolution for 2^53 ns (104 days).
 FASTEST_SAMPLE_S = 1e-9
@@ -126,11 +129,18 @@ class RealtimeSimulation:
     ----------
     cfg : validated ``model: physical`` configuration.
     speed_rpm, torque_nm : initial pinion speed (sign: flank) and torque.
-    samples_per_mesh : samples per mesh period of the outputs (mesh-sampled regime).
+    sampling : :class:`~gear_dyn_ros.core.settings.SamplingSettings` (samples per mesh
+        period of the outputs in the mesh-sampled regime, Poincare phase of the grid), or
+        just the number of samples per mesh period.
     max_speed_rate : rpm per simulated second.
     limits : dict with min_speed_rpm, max_speed_rpm, max_torque_nm (see the module doc for
         min_speed_rpm).
     max_samples, max_steps : work budget of one :meth:`advance` (module doc).
+    integrator : :class:`~gear_dyn_ros.core.settings.IntegratorSettings` (RK4 only: the
+        time-sampled regime and the tables step RK4); default the table's defaults.
+
+    The limits and the rate are checked against the node's parameter table
+    (:data:`~gear_dyn_ros.core.params.NODE`), the settings by their own classes.
 
     Attributes
     ----------
@@ -140,29 +150,30 @@ class RealtimeSimulation:
     lag_s : simulated time owed because of the work budget, s (0 when keeping up).
     """
 
-    def __init__(self, cfg, speed_rpm, torque_nm, samples_per_mesh=32, max_speed_rate=5000.0,
-                 limits=None, max_samples=MAX_SAMPLES, max_steps=MAX_STEPS):
+    def __init__(self, cfg, speed_rpm, torque_nm, sampling=32, max_speed_rate=5000.0,
+                 limits=None, max_samples=MAX_SAMPLES, max_steps=MAX_STEPS, integrator=None):
         if cfg['model'] != 'physical':
             raise ConfigError("gear_pair: the node needs a 'model: physical' file (SI units)")
         self.cfg = cfg
-        self.limits = {'min_speed_rpm': 10.0, 'max_speed_rpm': 60000.0,
-                       'max_torque_nm': 5000.0}
+        if not isinstance(sampling, SamplingSettings):
+            sampling = SamplingSettings(samples_per_mesh=sampling)
+        integrator = IntegratorSettings() if integrator is None else integrator
+        if not isinstance(integrator, IntegratorSettings) or integrator.method != 'rk4':
+            method = getattr(integrator, 'method', integrator)
+            raise ConfigError(f"method: invalid value {method!r}; allowed: 'rk4' (the "
+                              'real-time road steps RK4)')
+        self.sampling, self.integrator = sampling, integrator
+        samples_per_mesh = sampling.samples_per_mesh
+        self.limits = {key: NODE[key].default for key in LIMITS}
         self.limits.update(limits or {})
-        for key, v in self.limits.items():
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (
-                    math.isfinite(v) and v >= 0):
-                raise ConfigError(f'{key}: invalid value {v!r}; allowed: a finite number >= 0')
+        unknown = sorted(set(self.limits) - set(LIMITS))
+        if unknown:
+            raise ConfigError(f'{unknown[0]}: not a limit; allowed: ' + ', '.join(LIMITS))
+        self.limits = {key: NODE[key].validate(v) for key, v in self.limits.items()}
         if self.limits['min_speed_rpm'] > self.limits['max_speed_rpm']:
             raise ConfigError(f"min_speed_rpm: invalid value {self.limits['min_speed_rpm']!r}; "
                               f"allowed: <= max_speed_rpm ({self.limits['max_speed_rpm']!r})")
-        if isinstance(samples_per_mesh, bool) or not isinstance(samples_per_mesh, int) or not (
-                1 <= samples_per_mesh <= 4096):
-            raise ConfigError(f'samples_per_mesh: invalid value {samples_per_mesh!r}; '
-                              'allowed: an integer in [1, 4096]')
-        if isinstance(max_speed_rate, bool) or not isinstance(max_speed_rate, (int, float)) or (
-                not (math.isfinite(max_speed_rate) and max_speed_rate > 0)):
-            raise ConfigError(f'max_speed_rate: invalid value {max_speed_rate!r}; allowed: a '
-                              'finite number > 0 rpm/s')
+        max_speed_rate = NODE['max_speed_rate'].validate(max_speed_rate)
         self.max_samples = _count('max_samples', max_samples, 1)
         self.max_steps = _count('max_steps', max_steps, 1)
         fastest = 60.0 / (cfg['pinion']['teeth'] * samples_per_mesh * FASTEST_SAMPLE_S)
@@ -173,8 +184,9 @@ class RealtimeSimulation:
                               'period)')
         self.samples_per_mesh = samples_per_mesh
         self.max_speed_rate = max_speed_rate
-        self.w_low = lowest_mesh_omega(samples_per_mesh, limit=min(TABLE_STEPS,
-                                                                   MAX_STEPS_PER_MESH))
+        self.w_low = lowest_mesh_omega(samples_per_mesh, integrator.steps_per_natural_period,
+                                       integrator.min_steps_per_mesh,
+                                       limit=min(TABLE_STEPS, MAX_STEPS_PER_MESH))
         self.changes = {}
         self._limits_for(self.changes)
         self.check_command(speed_rpm, torque_nm)
@@ -294,8 +306,7 @@ class RealtimeSimulation:
         omega = flank.scales.omega_ratio(self.speed)
         mesh_omega = omega if omega >= self.w_low else None
         if reset or not hasattr(self, 'solver'):
-            self.solver = GearSolver(flank.model, mesh_omega or self.w_low,
-                                     self.samples_per_mesh)
+            self.solver = self._new_solver(flank.model, mesh_omega or self.w_low)
         else:
             old = self.scales
             lam, rate = self.solver.y
@@ -315,9 +326,16 @@ class RealtimeSimulation:
         self.scales = flank.scales
         self._pending = False
 
+    def _new_solver(self, model, omega):
+        """Return a GearSolver with this simulation's integrator and sampling settings."""
+        options = self.integrator.as_dict()
+        method = options.pop('method')
+        return GearSolver(model, omega, self.samples_per_mesh, method,
+                          poincare_phase=self.sampling.poincare_phase, **options)
+
     def warm_up(self):
         """Compile the kernels on a throwaway copy (no effect on the state)."""
-        g = GearSolver(self.flank.model, self.solver.omega, self.samples_per_mesh)
+        g = self._new_solver(self.flank.model, self.solver.omega)
         g.step(n_mesh=2)
         g.step_free(1, 0.5, 0.0)
         g.align(self.solver.omega)
@@ -433,13 +451,12 @@ class RealtimeSimulation:
         samples_per_mesh without; time-sampled: the RK4 steps of one interval.
         """
         w = self.omega_ratio()
-        solver = self.solver
         if w >= self.w_low:
             n, sub = steps_per_mesh(w, self.samples_per_mesh,
-                                    solver.settings['steps_per_natural_period'],
-                                    solver.settings['min_steps_per_mesh'])
+                                    self.integrator.steps_per_natural_period,
+                                    self.integrator.min_steps_per_mesh)
             return n // self.samples_per_mesh, n * sub // self.samples_per_mesh
-        n = solver.free_step(2.0 * math.pi / (self.w_low * self.samples_per_mesh), w)[0]
+        n = self.solver.free_step(2.0 * math.pi / (self.w_low * self.samples_per_mesh), w)[0]
         return n, n
 
     def _step(self, n, direct=False):

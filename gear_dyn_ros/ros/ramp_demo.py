@@ -4,7 +4,7 @@
 The main job of the README: sim_node (found as ``ros2 run`` finds it) runs the NASA 12/36
 preset in real time while this driver publishes a linear pinion-speed ramp on its
 ``~/cmd`` topic; then the node is stopped with SIGINT, which closes the bag, and the bag is
-read back with the mcap library to print what it holds.
+read back with the package's bag reader to print what it holds.
 """
 
 import argparse
@@ -15,30 +15,37 @@ import time
 
 import numpy as np
 
+from ..core.errors import GearDynError
+from ..core.streams import TOPICS
+
 
 def summarize(bag):
-    """Read a sim_node bag back; returns a dict of counts, span and contact fractions."""
-    from mcap.reader import make_reader
-    from mcap_ros2.decoder import DecoderFactory
-    with open(bag, 'rb') as fh:
-        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
-        summary = reader.get_summary()
-        counts = {c.topic: summary.statistics.channel_message_counts.get(cid, 0)
-                  for cid, c in summary.channels.items()}
-        states = np.zeros(3)
-        dte_max, t_end = -np.inf, 0.0
-        for _, channel, _, msg in reader.iter_decoded_messages():
-            if channel.topic.endswith('/contact_state'):
-                values = np.asarray(msg.data)[1::2].astype(int)
-                states += np.bincount(values + 1, minlength=3)
-            elif channel.topic.endswith('/dte'):
-                data = np.asarray(msg.data)
-                dte_max = max(dte_max, data[1::2].max())
-                t_end = data[-2]
+    """
+    Read a sim_node bag back; returns a dict of counts, span and contact fractions.
+
+    Through the package's own bag reader (:class:`~gear_dyn_ros.bags.reader.SimBagStream`),
+    the one ``gear-dyn analyze`` uses: ``messages`` per topic, ``simulated_s`` (time of the
+    last DTE sample), ``dte_max_m``, the contact-state fractions, ``samples`` (DTE samples
+    with a contact state) and ``damage`` ('' for an intact bag).
+    """
+    from ..bags.reader import SimBagStream
+    stream = SimBagStream(bag)
+    states = np.zeros(3)
+    dte_max = -np.inf
+    for event in stream.events():
+        if event[0] != 'samples':
+            continue
+        block = event[1]
+        contact = block.contact[np.isfinite(block.contact)].astype(np.int64)
+        states += np.bincount(contact + 1, minlength=3)
+        if block.dte.size:
+            dte_max = max(dte_max, float(block.dte.max()))
+    stream.check()
     total = max(states.sum(), 1)
-    return {'messages': counts, 'simulated_s': t_end, 'dte_max_m': dte_max,
-            'frac_backside': states[0] / total, 'frac_separation': states[1] / total,
-            'frac_drive': states[2] / total, 'samples': int(states.sum())}
+    return {'messages': dict(stream.topics), 'simulated_s': stream.last_sample or 0.0,
+            'dte_max_m': dte_max, 'frac_backside': states[0] / total,
+            'frac_separation': states[1] / total, 'frac_drive': states[2] / total,
+            'samples': int(states.sum()), 'damage': stream.damage_text()}
 
 
 def main(argv=None):
@@ -67,7 +74,7 @@ def main(argv=None):
                              'max_speed_rate:=100000.0'], log_path=log)
     rclpy.init()
     node = rclpy.create_node('ramp_demo')
-    pub = node.create_publisher(Float64MultiArray, '/gear_dyn_sim/cmd', 10)
+    pub = node.create_publisher(Float64MultiArray, f"/gear_dyn_sim/{TOPICS['cmd'].name}", 10)
     try:
         end = time.monotonic() + 60
         while pub.get_subscription_count() == 0 and time.monotonic() < end:
@@ -94,13 +101,19 @@ def main(argv=None):
     if status != 0:
         print(f'sim_node exited with {status}; log: {log}', file=sys.stderr)
         return 1
-    s = summarize(args.bag)
+    try:
+        s = summarize(args.bag)
+    except GearDynError as exc:
+        print(f'ramp_demo: error: {exc}', file=sys.stderr)
+        return 1
     size_mb = args.bag.stat().st_size / 1e6
     print(f'bag: {args.bag.resolve()} ({size_mb:.1f} MB, '
           f"{sum(s['messages'].values())} messages, {s['samples']} samples, "
           f"{s['simulated_s']:.2f} s simulated)")
     print(f"contact: drive {s['frac_drive']:.1%}, separation {s['frac_separation']:.1%}, "
           f"backside {s['frac_backside']:.1%}; max DTE {s['dte_max_m'] * 1e6:.1f} um")
+    if s['damage']:
+        print(f"warning: {s['damage']}", file=sys.stderr)
     return 0
 
 

@@ -5,6 +5,12 @@ A steady wall timer drives :class:`gear_dyn_ros.realtime.simulation.RealtimeSimu
 advances simulated time by the measured wall time x ``real_time_factor`` in one kernel
 call and publishes every sample of that interval, batched, stamped in simulated time.
 
+Topics, their types and QoS, and what is recorded come from the one table
+:data:`gear_dyn_ros.core.streams.TOPICS`; parameters from
+:data:`gear_dyn_ros.core.params.NODE` (:mod:`gear_dyn_ros.ros.parameters`).  ``backlash``
+and ``damping_ratio`` are declared with the gear-pair file's values (``ros2 param get``
+shows the value in use); a parameter file or ``-p`` sets them from the start instead.
+
 ``use_sim_time``: accepted, at start and at run time, and it changes nothing of the
 simulation.  This node is the source of simulated time, so its timers run on the steady
 clock whatever ``use_sim_time`` says (rclpy timers on the node's clock would follow a
@@ -39,6 +45,7 @@ of a bag write (rclpy's handlers pass SIGINT on to Python's) left mcap's writer
 half-updated, and closing it then wrote garbage or empty chunks.
 """
 
+import importlib
 import json
 import os
 import signal
@@ -47,7 +54,6 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 import numpy as np
-from rcl_interfaces.msg import ParameterDescriptor
 from rcl_interfaces.msg import SetParametersResult
 import rclpy
 from rclpy.clock import Clock as RclpyClock, ClockType
@@ -61,45 +67,47 @@ from rclpy.serialization import serialize_message
 from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray, String
+from std_msgs.msg import String
 from std_srvs.srv import SetBool, Trigger
 
+from .parameters import declare, validated
 from ..bags.writer import BagWriter, message_fields, sample_stream_cdr
 from ..core.config import load_config
-from ..core.errors import ConfigError
+from ..core.errors import ConfigError, GearDynError
 from ..core.params import NODE
+from ..core.settings import SamplingSettings
+from ..core.streams import FLOAT_ARRAY, RECORDED, SAMPLE_STREAMS, TOPICS
+from ..core.timebase import to_ns, to_stamp
 from ..realtime.simulation import RealtimeSimulation
 
-STREAMS = (('dte', 'dte'), ('dte_rate', 'dte_rate'), ('contact_state', 'contact'),
-           ('mesh_force', 'force'))
-STREAM_KEYS = tuple(key for _, key in STREAMS)
 # No QoS event handlers: rclpy adds each to the wait set on every spin, which at 100 ticks
 # per second costs more CPU than the simulation itself.
 QUIET_PUB = {'event_callbacks': PublisherEventCallbacks(use_default_callbacks=False)}
 QUIET_SUB = {'event_callbacks': SubscriptionEventCallbacks(use_default_callbacks=False)}
 MAX_TICK_S = 0.25
-LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
 SHOWN_VALUES = 4
 MAX_TEXT = 300
 STOP_POLL_S = 0.1
+#: Parameters that start from the gear-pair file and change the model at run time.
+MODEL_PARAMETERS = tuple(name for name, spec in NODE.items() if spec.inherit)
+#: Exact CDR bytes of a sample stream, by its message type: (times, values) -> bytes.
+SAMPLE_ENCODERS = {FLOAT_ARRAY: sample_stream_cdr}
 
 
-def descriptor(spec):
-    """
-    Build the ParameterDescriptor of a spec row: description with the allowed values.
-
-    Ranges are stated in the text rather than as descriptor ranges, so that every value
-    reaches the node's own validation (one message format, every rejection counted).
-    """
-    text = f'{spec.description}; allowed: {spec.allowed()}'
-    return ParameterDescriptor(description=text, read_only=spec.read_only)
+def message_class(msg_type):
+    """Return the rclpy message class of a ``pkg/msg/Type`` string."""
+    pkg, kind, name = msg_type.split('/')
+    return getattr(importlib.import_module(f'{pkg}.{kind}'), name)
 
 
-def stamp(t):
-    """(sec, nanosec) of a simulated time in seconds."""
-    ns = int(round(t * 1e9))
-    return ns // 1_000_000_000, ns % 1_000_000_000
+def qos_profile(topic):
+    """Return the rclpy QoS profile of a topic's QoS class (see gear_dyn_ros.core.streams)."""
+    if topic.qos == 'sensor':
+        return qos_profile_sensor_data
+    durability = (DurabilityPolicy.TRANSIENT_LOCAL if topic.qos == 'latched'
+                  else DurabilityPolicy.VOLATILE)
+    return QoSProfile(depth=topic.depth, reliability=ReliabilityPolicy.RELIABLE,
+                      durability=durability)
 
 
 def short(text, limit=MAX_TEXT):
@@ -120,46 +128,42 @@ class SimNode(Node):
 
     def __init__(self):
         super().__init__('gear_dyn_sim')
-        for name, spec in NODE.items():
-            self.declare_parameter(name, spec.default, descriptor(spec))
-        p = {name: self.get_parameter(name).value for name in NODE}
-        for name, spec in NODE.items():
-            p[name] = spec.validate(p[name])
-        self.params = p
+        p = declare(self, [spec for spec in NODE.values() if not spec.inherit])
         if p['record.path'] and os.path.lexists(p['record.path']) and not p['record.overwrite']:
             raise ConfigError(self.exists_reason(p['record.path']))
         cfg = load_config(p['gear_pair'])
-        changes = {}
-        if p['backlash'] > 0:
-            changes['backlash'] = p['backlash']
-        if p['damping_ratio'] >= 0:
-            changes['damping_ratio'] = p['damping_ratio']
+        # backlash, damping_ratio: declared with the file's values, unless overridden.
+        p.update(declare(self, [NODE[name] for name in MODEL_PARAMETERS], cfg))
+        self.params = p = {name: p[name] for name in NODE}
         self.sim = RealtimeSimulation(
-            cfg, p['initial_speed_rpm'], p['initial_torque_nm'], p['samples_per_mesh'],
-            p['max_speed_rate'],
+            cfg, p['initial_speed_rpm'], p['initial_torque_nm'],
+            SamplingSettings(samples_per_mesh=p['samples_per_mesh']), p['max_speed_rate'],
             {k: p[k] for k in ('min_speed_rpm', 'max_speed_rpm', 'max_torque_nm')})
-        for name, value in changes.items():
-            self.sim.set_parameter(name, value)
+        for name in MODEL_PARAMETERS:
+            if p[name] != cfg[NODE[name].inherit]:
+                self.sim.set_parameter(name, p[name])
         self.sim.advance(0.0)
         self.get_logger().info('warming up the kernels')
         self.sim.warm_up()
 
-        self.pubs = {key: self.create_publisher(Float64MultiArray, f'~/{topic}',
-                                                qos_profile_sensor_data, **QUIET_PUB)
-                     for topic, key in STREAMS}
-        self.joint_pub = self.create_publisher(JointState, '~/joint_states',
-                                               qos_profile_sensor_data, **QUIET_PUB)
-        self.clock_pub = (self.create_publisher(Clock, '/clock', 10, **QUIET_PUB)
-                          if p['publish_clock'] else None)
-        self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10, **QUIET_PUB)
-        self.events_pub = self.create_publisher(String, '~/parameter_changes', 10, **QUIET_PUB)
-        self.recording_pub = self.create_publisher(String, '~/recording', LATCHED, **QUIET_PUB)
-        reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        self.create_subscription(Float64MultiArray, '~/cmd', self.on_cmd, reliable,
-                                 **QUIET_SUB)
-        self.create_subscription(String, '~/annotations', self.on_annotation,
-                                 QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE),
-                                 **QUIET_SUB)
+        # Every topic from the one table (gear_dyn_ros.core.streams).
+        self.pubs = {}
+        handlers = {'cmd': self.on_cmd, 'annotations': self.on_annotation}
+        for topic in TOPICS.values():
+            if topic.key == 'clock' and not p['publish_clock']:
+                continue
+            if topic.role == 'publish':
+                self.pubs[topic.key] = self.create_publisher(
+                    message_class(topic.msg_type), topic.relative, qos_profile(topic),
+                    **QUIET_PUB)
+            elif topic.role == 'subscribe':
+                self.create_subscription(message_class(topic.msg_type), topic.relative,
+                                         handlers[topic.key], qos_profile(topic), **QUIET_SUB)
+        self.joint_pub = self.pubs['joint']
+        self.clock_pub = self.pubs.get('clock')
+        self.diag_pub = self.pubs['diagnostics']
+        self.events_pub = self.pubs['events']
+        self.recording_pub = self.pubs['recording']
         self.create_service(Trigger, '~/reset', self.on_reset)
         self.create_service(SetBool, '~/pause', self.on_pause)
         self.create_service(Trigger, '~/start_recording', self.on_start_recording)
@@ -177,13 +181,8 @@ class SimNode(Node):
         self.rec_state = 'stopped'
         self.rec_path = ''
         self.rec_reason = ''
-        self.topic_names = {key: self.resolve_topic_name(f'~/{topic}')
-                            for topic, key in STREAMS}
-        self.topic_names.update({'joint': self.resolve_topic_name('~/joint_states'),
-                                 'cmd': self.resolve_topic_name('~/cmd'),
-                                 'annotations': self.resolve_topic_name('~/annotations'),
-                                 'events': self.resolve_topic_name('~/parameter_changes'),
-                                 'config': self.resolve_topic_name('~/model_config')})
+        # Full names of the recorded topics, by key: what the bag's channels are called.
+        self.topic_names = {t.key: self.resolve_topic_name(t.relative) for t in RECORDED}
         if p['record.path']:
             self.start_recording()
         else:
@@ -228,24 +227,20 @@ class SimNode(Node):
             self.get_logger().warning(f'overwriting {path} (record.overwrite is true)')
         self.recorder, self.rec_path, self.rec_reason = None, path, ''
         desc = json.dumps(self.sim.describe(), default=float)
+        # The metadata's topics: the node's own (absolute ones, /clock, are every node's).
+        own = {t.key: self.topic_names[t.key] for t in RECORDED if not t.absolute}
         meta = {'gear_dyn_ros': {'model': desc,
                                  'node_parameters': json.dumps(self.params),
-                                 'topics': json.dumps(self.topic_names)}}
+                                 'topics': json.dumps(own)}}
         try:
             self.recorder = BagWriter(path, meta, self.params['record.flush_period'],
                                       overwrite=self.params['record.overwrite'])
-            for key in STREAM_KEYS:
-                self.recorder.add_topic(self.topic_names[key], 'std_msgs/msg/Float64MultiArray')
-            self.recorder.add_topic(self.topic_names['joint'], 'sensor_msgs/msg/JointState')
-            self.recorder.add_topic(self.topic_names['cmd'], 'std_msgs/msg/Float64MultiArray',
-                                    'reliable')
-            for key in ('events', 'annotations', 'config'):
-                self.recorder.add_topic(self.topic_names[key], 'std_msgs/msg/String',
-                                        'reliable')
-            if self.clock_pub is not None:
-                self.recorder.add_topic('/clock', 'rosgraph_msgs/msg/Clock', 'reliable')
+            for topic in RECORDED:
+                if topic.role != 'publish' or topic.key in self.pubs:
+                    self.recorder.add_topic(self.topic_names[topic.key], topic.msg_type,
+                                            topic.qos)
             self.recorder.write(self.topic_names['config'], {'data': desc},
-                                int(round(self.sim.time * 1e9)))
+                                to_ns(self.sim.time))
         except Exception as exc:  # noqa: B902 - a recording failure must not stop the node
             self.recording_failed(exc)
             return False, f'recording failed: {self.rec_reason}'
@@ -306,8 +301,7 @@ class SimNode(Node):
         if self.recorder is None or self.recorder.closed:
             return
         try:
-            self.recorder.write(self.topic_names.get(key, key), message_fields(msg),
-                                int(round(t * 1e9)))
+            self.recorder.write(self.topic_names.get(key, key), message_fields(msg), to_ns(t))
         except Exception as exc:  # noqa: B902 - a recording failure must not stop the node
             self.recording_failed(exc)
 
@@ -316,7 +310,7 @@ class SimNode(Node):
         if self.recorder is None or self.recorder.closed:
             return
         try:
-            self.recorder.write(self.topic_names.get(key, key), fields, int(round(t * 1e9)))
+            self.recorder.write(self.topic_names.get(key, key), fields, to_ns(t))
         except Exception as exc:  # noqa: B902 - a recording failure must not stop the node
             self.recording_failed(exc)
 
@@ -400,32 +394,20 @@ class SimNode(Node):
         return [self.set_parameters_atomically([param]) for param in parameter_list]
 
     def on_set_parameters(self, params):
-        staged = []
-        for param in params:
-            if not param.name:
-                return SetParametersResult(successful=False,
-                                           reason='a parameter name must not be empty')
-            spec = NODE.get(param.name)
-            if spec is None:
-                continue
-            try:
-                value = spec.validate(param.value)
-                if param.name == 'backlash' and value == 0.0:
-                    raise ConfigError('backlash: 0.0 only means "file value" at start; '
-                                      'give a value > 0 m')
-                if param.name == 'damping_ratio' and value < 0.0:
-                    raise ConfigError('damping_ratio: invalid value; allowed: [0.0, 1.0)')
-                if param.name in ('backlash', 'damping_ratio'):
+        """Check a parameter set (the table's rows, then the node's state); apply it all."""
+        try:
+            staged = validated(NODE, params)
+            for i, (name, value) in enumerate(staged):
+                if name in MODEL_PARAMETERS:
                     # The physics limits (load, TE over b) on every flank and torque in use.
-                    value = self.sim.check_parameter(param.name, value)
-                if param.name == 'record.path' and self.rec_state == 'recording':
+                    staged[i] = (name, self.sim.check_parameter(name, value))
+                if name == 'record.path' and self.rec_state == 'recording':
                     raise ConfigError(f'record.path: cannot change while recording to '
                                       f'{self.rec_path}; call ~/stop_recording first')
-            except ConfigError as exc:
-                return SetParametersResult(successful=False, reason=str(exc))
-            staged.append((param.name, value))
+        except ConfigError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
         for name, value in staged:
-            if name in ('backlash', 'damping_ratio', 'max_speed_rate'):
+            if name in MODEL_PARAMETERS + ('max_speed_rate',):
                 if name == 'max_speed_rate':
                     self.sim.max_speed_rate = value
                 else:
@@ -488,27 +470,27 @@ class SimNode(Node):
         # stream of a tick or none.
         outgoing = []
         if n:
-            stamp_ns = int(round(out.time[0] * 1e9))
-            for key in STREAM_KEYS:
-                outgoing.append((self.pubs[key], self.topic_names[key],
-                                 sample_stream_cdr(out.time, getattr(out, key)), stamp_ns,
-                                 None))
+            stamp_ns = to_ns(out.time[0])
+            for topic in SAMPLE_STREAMS:
+                raw = SAMPLE_ENCODERS[topic.msg_type](out.time, getattr(out, topic.key))
+                outgoing.append((self.pubs[topic.key], self.topic_names[topic.key], raw,
+                                 stamp_ns, None))
             js = JointState()
-            js.header.stamp.sec, js.header.stamp.nanosec = stamp(out.time[-1])
+            js.header.stamp.sec, js.header.stamp.nanosec = to_stamp(out.time[-1])
             js.name = ['pinion', 'gear']
             js.position = list(out.angle)
             js.velocity = list(out.speed)
             js.effort = list(out.torque)
             outgoing.append((self.joint_pub, self.topic_names['joint'], serialize_message(js),
-                             int(round(out.time[-1] * 1e9)), js))
+                             to_ns(out.time[-1]), js))
             counts = np.bincount(out.contact.astype(np.int64) + 1, minlength=3)
             self._window['counts'] += counts
         if self.clock_pub is not None and now - self._last_clock >= 0.01:
             self._last_clock = now
             clk = Clock()
-            clk.clock.sec, clk.clock.nanosec = stamp(self.sim.clock)
-            outgoing.append((self.clock_pub, '/clock', serialize_message(clk),
-                             int(round(self.sim.clock * 1e9)), clk))
+            clk.clock.sec, clk.clock.nanosec = to_stamp(self.sim.clock)
+            outgoing.append((self.clock_pub, self.topic_names['clock'], serialize_message(clk),
+                             to_ns(self.sim.clock), clk))
         if self.rec_state == 'recording':
             # Exact CDR in the bag: the streams' bytes as they are, rclpy messages through
             # the bag's encoder (serialize_message leaves padding bytes uninitialized).  A
@@ -574,7 +556,7 @@ class SimNode(Node):
             message='; '.join(texts),
             values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
         arr = DiagnosticArray(status=[status])
-        arr.header.stamp.sec, arr.header.stamp.nanosec = stamp(self.sim.clock)
+        arr.header.stamp.sec, arr.header.stamp.nanosec = to_stamp(self.sim.clock)
         self.diag_pub.publish(arr)
         if self.rec_state == 'recording':
             self.publish_recording_state()
@@ -671,7 +653,7 @@ def main(args=None):
         # down (by rclpy's handlers, outside the main thread); anything else is re-raised.
         if rclpy.ok():
             raise
-    except ConfigError as exc:
+    except GearDynError as exc:
         print(f'sim_node: error: {exc}', flush=True)
         raise SystemExit(2)
     except Exception as exc:  # noqa: B902 - only an interrupted call is a shutdown

@@ -17,7 +17,6 @@ import re
 import sys
 import time
 
-from rcl_interfaces.msg import ParameterDescriptor
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
@@ -29,11 +28,14 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import SetBool, Trigger
 
+from .parameters import declare, on_set_callback
 from ..analysis.sweep import omega_grid
 from ..core.config import load_config
-from ..core.errors import ConfigError
+from ..core.errors import ConfigError, GearDynError
 from ..core.model import physical_flank
 from ..core.params import COMMANDER, PHYSICAL
+from ..core.streams import TOPICS
+from ..core.timebase import from_stamp
 from ..realtime.schedule import command_schedule, plan
 
 
@@ -46,24 +48,26 @@ class SweepCommander(Node):
 
     def __init__(self):
         super().__init__('gear_dyn_sweep')
-        for name, spec in COMMANDER.items():
-            self.declare_parameter(name, spec.default, ParameterDescriptor(
-                description=f'{spec.description}; allowed: {spec.allowed()}'))
-        self.p = {n: s.validate(self.get_parameter(n).value) for n, s in COMMANDER.items()}
+        self.p = declare(self, COMMANDER.values())
+        # Read once here: a later set is checked like this, but does not change the sweep.
+        self.add_on_set_parameters_callback(on_set_callback(COMMANDER))
         target = '/' + self.p['target'].strip('/')
         cfg = load_config(self.p['gear_pair'])
         self.scales = physical_flank(cfg, self.p['flank']).scales
         self.omegas = self._range()
         self.values = self._study_values()
         reliable = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
-        self.cmd = self.create_publisher(Float64MultiArray, f'{target}/cmd', reliable)
-        self.notes = self.create_publisher(String, f'{target}/annotations', reliable)
+        # sim_node's topics, named by its table (gear_dyn_ros.core.streams).
+        self.cmd = self.create_publisher(Float64MultiArray, f"{target}/{TOPICS['cmd'].name}",
+                                         reliable)
+        self.notes = self.create_publisher(String, f"{target}/{TOPICS['annotations'].name}",
+                                           reliable)
         self.markers = self.create_publisher(String, '~/markers', reliable)
         self.clock = None
         self.clock_wall = time.monotonic()
         self.speed = None
-        self.create_subscription(Clock, '/clock', self.on_clock, 10)
-        self.create_subscription(JointState, f'{target}/joint_states', self.on_joint,
+        self.create_subscription(Clock, TOPICS['clock'].name, self.on_clock, 10)
+        self.create_subscription(JointState, f"{target}/{TOPICS['joint'].name}", self.on_joint,
                                  qos_profile_sensor_data)
         self.reset_client = self.create_client(Trigger, f'{target}/reset')
         self.pause_client = self.create_client(SetBool, f'{target}/pause')
@@ -93,7 +97,7 @@ class SweepCommander(Node):
 
     # -- callbacks and waiting ------------------------------------------------------
     def on_clock(self, msg):
-        t = msg.clock.sec + msg.clock.nanosec * 1e-9
+        t = from_stamp(msg.clock.sec, msg.clock.nanosec)
         if self.clock is None or t != self.clock:
             self.clock_wall = time.monotonic()
         self.clock = t
@@ -221,7 +225,7 @@ def main(args=None):
         status = node.run()
     except (KeyboardInterrupt, ExternalShutdownException):
         status = 130
-    except ConfigError as exc:
+    except GearDynError as exc:
         print(f'sweep_commander: error: {exc}', file=sys.stderr, flush=True)
         status = 2
     finally:
