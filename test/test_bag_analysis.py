@@ -6,10 +6,12 @@ import math
 import numpy as np
 import pytest
 
+from gear_dyn_ros.analysis.spectra import amplitude_spectrum
 from gear_dyn_ros.bags.reader import read_sim_bag
-from gear_dyn_ros.bags.segments import analyze_bag
+from gear_dyn_ros.bags.segments import analyze_bag, analyze_bag_file
 from gear_dyn_ros.bags.writer import BagWriter, sample_stream_cdr
-from gear_dyn_ros.core.errors import ConfigError
+from gear_dyn_ros.core.errors import BagError, ConfigError
+from gear_dyn_ros.core.settings import WindowSettings
 
 NS = '/gear_dyn_sim'
 B, WN, SPM = 2.5e-4, 1000.0, 16
@@ -94,6 +96,32 @@ def test_bags_without_markers_are_cut_at_speed_plateaus(tmp_path):
     assert list(r.stats['period']) == [1, 2]
 
 
+def test_window_settings_come_as_one_object_or_as_separate_values(tmp_path):
+    path = write_bag(tmp_path / 'p.mcap', [(0.5, 'period1'), (0.9, 'period2')],
+                     markers=False)
+    bag = read_sim_bag(path)
+    window = WindowSettings(transient=15, record=10, period_max=1)
+    one = analyze_bag(bag, window=window).groups['']['up']
+    apart = analyze_bag_file(path, 15, 10, period_max=1).groups['']['up']
+    assert list(one.stats['period']) == list(apart.stats['period']) == [1, 0]
+    assert np.array_equal(one.poincare, apart.poincare)
+    with pytest.raises(ConfigError, match='record: invalid value 0'):
+        analyze_bag(bag, record=0)
+    with pytest.raises(ConfigError, match='transient: given twice'):
+        analyze_bag_file(path, 15, window=window)
+
+
+def test_a_bag_that_gives_nothing_to_analyze_is_a_bag_error(tmp_path):
+    w = BagWriter(tmp_path / 'noscales.mcap')
+    w.add_topic(f'{NS}/dte', 'std_msgs/msg/Float64MultiArray')
+    w.add_topic(f'{NS}/model_config', 'std_msgs/msg/String', 'reliable')
+    w.write(f'{NS}/model_config', {'data': json.dumps({'samples_per_mesh': SPM})}, 0)
+    w.write_raw(f'{NS}/dte', sample_stream_cdr(np.array([0.1, 0.2]), np.ones(2)), 1)
+    w.close()
+    with pytest.raises(BagError, match="no usable model configuration .*no 'scales'"):
+        analyze_bag_file(tmp_path / 'noscales.mcap')
+
+
 def test_a_ramp_gives_poincare_points_against_w_and_an_order_map(tmp_path):
     w = BagWriter(tmp_path / 'ramp.mcap')
     w.add_topic(f'{NS}/dte', 'std_msgs/msg/Float64MultiArray')
@@ -119,6 +147,11 @@ def test_a_ramp_gives_poincare_points_against_w_and_an_order_map(tmp_path):
     assert spectrum[orders == 1.0][0] == pytest.approx(0.2, rel=1e-4)
     assert spectrum[orders == 2.0][0] == pytest.approx(0.05, rel=1e-4)
     assert spectrum[orders == 3.0][0] < 1e-5
+    # Each column is the one spectrum code's, of 32 mesh periods (the first: samples 0..).
+    n = 32 * SPM
+    _, order, first = amplitude_spectrum(np.arange(n) * 2 * math.pi / SPM, lam[:n] / B, 1.0)
+    assert np.array_equal(ramp['amplitude'][0], first)
+    assert np.allclose(orders, order, rtol=1e-12, atol=1e-12)
 
 
 def test_a_bag_written_by_rosbags_is_read(tmp_path):
@@ -195,16 +228,16 @@ def test_incomplete_bags_name_what_is_missing(tmp_path):
     w.add_topic(f'{NS}/dte', 'std_msgs/msg/Float64MultiArray')
     w.write_raw(f'{NS}/dte', sample_stream_cdr(np.array([0.1]), np.array([1.0])), 1)
     w.close()
-    with pytest.raises(ConfigError, match='no model configuration'):
+    with pytest.raises(BagError, match='no model configuration'):
         read_sim_bag(tmp_path / 'nocfg.mcap')
     w = BagWriter(tmp_path / 'nodte.mcap')
     w.add_topic('/other', 'std_msgs/msg/String', 'reliable')
     w.write('/other', {'data': 'x'}, 1)
     w.close()
-    with pytest.raises(ConfigError, match='no DTE stream .* topics found: /other'):
+    with pytest.raises(BagError, match='no DTE stream .* topics found: /other'):
         read_sim_bag(tmp_path / 'nodte.mcap')
     (tmp_path / 'junk.mcap').write_bytes(b'not an mcap file at all')
-    with pytest.raises(ConfigError, match='no messages could be read'):
+    with pytest.raises(BagError, match='no messages could be read'):
         read_sim_bag(tmp_path / 'junk.mcap')
 
 

@@ -8,7 +8,7 @@ naming it and exit status 2, never a traceback; damaged regions (corrupt chunks,
 file, undecodable messages) are skipped, listed in result.json's ``damaged`` with their
 time or byte ranges, and give status 'partial' and exit status 3; ``--no-plots`` holds for
 ramps; memory stays bounded by one step's data; and a seeded fuzz of damaged bags never
-raises anything but ConfigError and never calls a damaged result complete unless its
+raises anything but BagError and never calls a damaged result complete unless its
 numbers are those of the intact bag.
 """
 
@@ -26,7 +26,7 @@ import pytest
 
 from gear_dyn_ros.app import cli
 from gear_dyn_ros.bags.writer import BagWriter, sample_stream_cdr
-from gear_dyn_ros.core.errors import ConfigError
+from gear_dyn_ros.core.errors import BagError
 
 ROOT = Path(__file__).resolve().parents[1]
 NS = '/gear_dyn_sim'
@@ -542,7 +542,7 @@ def test_seeded_fuzz_of_damaged_bags(tmp_path):
             break
         try:
             analysis = analyze_bag_file(path)
-        except ConfigError as exc:
+        except BagError as exc:
             assert str(path) in str(exc), (name, exc)
             assert not intact, (name, exc)
             tried['refused'] += 1

@@ -17,10 +17,11 @@ import numpy as np
 import pytest
 import yaml
 
-from gear_dyn_ros.app import cli
+from gear_dyn_ros.analysis import builder as builder_mod
 from gear_dyn_ros.analysis import results as res
 from gear_dyn_ros.analysis import sweep as sweep_mod
 from gear_dyn_ros.analysis.sweep import run_sweep, STAT_COLUMNS, SweepResult
+from gear_dyn_ros.app import cli
 from gear_dyn_ros.core.config import (apply_overrides, load_config, load_yaml, MAX_BYTES,
                                       MAX_DEPTH, MAX_NODES, parse_override, validate_config)
 from gear_dyn_ros.core.errors import ConfigError
@@ -220,14 +221,14 @@ def test_an_output_folder_that_cannot_be_made_is_named(run_cli, tmp_path):
 # -- 9d: non-finite results ---------------------------------------------------------------
 def test_non_finite_statistic_stops_the_sweep_and_keeps_the_points_before(
         monkeypatch, tmp_path):
-    real = sweep_mod.frequency_row
+    real = builder_mod.frequency_row
 
     def overflowing(dte, rate, contact, omega, *rest):
         row, points = real(dte, rate, contact, omega, *rest)
         if omega == 1.1:
             row['dte_rms'] = math.inf
         return row, points
-    monkeypatch.setattr(sweep_mod, 'frequency_row', overflowing)
+    monkeypatch.setattr(builder_mod, 'frequency_row', overflowing)
     r = run_sweep(SOFT, [0.9, 1.0, 1.1, 1.2], 'up', QUICK)
     assert r.status == 'partial' and list(r.omega) == [0.9, 1.0]
     assert r.message.startswith('stopped at omega = 1.1: non-finite dte_rms')
@@ -286,14 +287,14 @@ def test_extreme_load_ends_partial_without_inf_in_the_tables(run_cli, tmp_path):
 
 def test_cli_partial_sweep_exits_3_keeps_the_points_and_says_where(monkeypatch, tmp_path,
                                                                    capsys):
-    real = sweep_mod.frequency_row
+    real = builder_mod.frequency_row
 
     def overflowing(dte, rate, contact, omega, *rest):
         row, points = real(dte, rate, contact, omega, *rest)
         if omega >= 1.05:
             row['dte_std'] = math.nan
         return row, points
-    monkeypatch.setattr(sweep_mod, 'frequency_row', overflowing)
+    monkeypatch.setattr(builder_mod, 'frequency_row', overflowing)
     out = tmp_path / 'sweep'
     code = cli.main(['sweep', str(ROOT / 'config' / 'literature_example.yaml'), '--out',
                      str(out), '--omega', '0.9', '1.2', '0.1', '--workers', '1', '--transient',

@@ -6,13 +6,16 @@ import json
 import numpy as np
 import pytest
 
+from gear_dyn_ros.analysis.builder import SweepBuilder
 from gear_dyn_ros.analysis.contact import event_rows, jump_rows, runs
-from gear_dyn_ros.analysis.poincare import distinct_points, response_period
+from gear_dyn_ros.analysis.poincare import response_period
 from gear_dyn_ros.analysis.results import load_result, save_result
-from gear_dyn_ros.analysis.sweep import omega_grid, run_sweep, sweep, sweep_grid
+from gear_dyn_ros.analysis.sweep import (omega_grid, run_sweep, sweep,
+                                         sweep_grid)
 from gear_dyn_ros.core.config import load_config
 from gear_dyn_ros.core.errors import ConfigError
 from gear_dyn_ros.core.model import Dimensionless, dimensionless_model
+from gear_dyn_ros.core.settings import split_settings, WindowSettings
 
 FAST = {'transient': 300, 'record': 40}
 SOFTENING = Dimensionless(damping_ratio=0.05, load=0.1, stiffness_cos=(-0.2, -0.1, -0.05),
@@ -31,7 +34,6 @@ def test_period_detection_on_known_sequences():
     assert response_period(np.array([a, b, c, b]), period_max=4) == 0
     rng = np.random.default_rng(1)
     assert response_period(rng.normal(size=(100, 2)), period_max=32) == 0
-    assert len(distinct_points(np.array([a, b, c, b] * 10))) == 3
 
 
 def test_event_table_from_a_synthetic_sweep():
@@ -88,6 +90,65 @@ def test_sweep_continuation_equals_manual_chaining():
         solver.skip(FAST['transient'])
         points, _, _ = solver.record(FAST['record'])
         assert np.array_equal(points, res.poincare[i])
+
+
+def test_settings_as_a_mapping_or_as_the_three_objects_give_the_same_sweep():
+    objects = split_settings(dict(FAST, samples_per_mesh=16))
+    flat = run_sweep(SOFTENING, [0.9, 1.0], 'up', FAST, 16)
+    assert flat.poincare.shape == (2, FAST['record'], 2)
+    for r in (run_sweep(SOFTENING, [0.9, 1.0], 'up', objects),
+              sweep(SOFTENING, [0.9, 1.0], ('up',), objects, workers=1)['up'],
+              sweep_grid({'a': SOFTENING}, [0.9, 1.0], ('up',), objects, 16, 1)['a']['up']):
+        assert np.array_equal(r.poincare, flat.poincare)
+        assert all(np.array_equal(r.stats[c], flat.stats[c]) for c in flat.stats)
+    with pytest.raises(ConfigError, match='samples_per_mesh: given twice'):
+        run_sweep(SOFTENING, [1.0], 'up', objects, 32)
+    with pytest.raises(ConfigError, match='bogus: unknown setting'):
+        sweep(SOFTENING, [1.0], settings={'bogus': 1}, workers=1)
+    with pytest.raises(ConfigError, match='record: invalid value 0'):
+        sweep_grid({'a': SOFTENING}, [1.0], settings={'record': 0}, workers=1)
+    with pytest.raises(ConfigError, match='settings: invalid value'):
+        run_sweep(SOFTENING, [1.0], 'up', objects[::-1])
+
+
+def test_one_builder_for_both_roads():
+    """The offline sweep's windows, added the way a bag's steps are, give its result."""
+    from gear_dyn_ros.engine import GearSolver
+    omegas = [1.0, 0.95, 0.9]
+    offline = run_sweep(SOFTENING, omegas, 'down', FAST)
+    solver = GearSolver(SOFTENING, 1.0)
+    windows = []
+    for w in omegas:
+        solver.set_omega(w)
+        solver.skip(FAST['transient'])
+        windows.append((w, solver.step(n_mesh=FAST['record'])))
+    builder = SweepBuilder('down', WindowSettings(**FAST), 'label')
+    for i, (w, s) in reversed(list(enumerate(windows))):  # finished out of order
+        builder.add_window(w, s.dte, s.dte_rate, s.contact, 32, finite=False, key=(i, 0))
+    bag = builder.result()
+    assert bag.label == 'label' and bag.status == 'complete'
+    assert np.array_equal(bag.omega, offline.omega)
+    assert np.array_equal(bag.poincare, offline.poincare)
+    assert all(np.array_equal(bag.stats[c], offline.stats[c]) for c in offline.stats)
+
+
+def test_the_builder_keeps_missing_data_or_refuses_overflow_and_cuts_to_the_shortest():
+    t = np.arange(64) * 2 * np.pi / 16
+    dte, rate, contact = 1.5 + 0.2 * np.cos(t), -0.2 * np.sin(t), np.ones(64)
+    builder = SweepBuilder('up', WindowSettings(), record=7)
+    assert builder.result().poincare.shape == (0, 7, 2)
+    with pytest.raises(FloatingPointError, match='non-finite dte_rms, dte_std'):
+        builder.add_window(1.0, np.full(64, 1e200), rate, contact, 16)
+    assert len(builder) == 0
+    builder.add_window(1.0, dte, rate, contact, 16)
+    row, points = builder.add_window(1.1, dte[:48], np.full(48, np.nan), contact[:48], 16,
+                                     finite=False)
+    assert row['period'] == 0 and np.isnan(points[:, 1]).all()
+    builder.stop(1.2, 'state became non-finite')
+    r = builder.result(elapsed_s=2.0)
+    assert r.poincare.shape == (2, 3, 2) and r.stats['period'].tolist() == [1, 0]
+    assert r.status == 'partial' and r.elapsed_s == 2.0
+    assert r.message == 'stopped at omega = 1.2: state became non-finite'
 
 
 def test_parallel_and_serial_sweeps_are_identical():

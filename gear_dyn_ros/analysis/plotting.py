@@ -210,13 +210,12 @@ def order_map(ax, ramp, max_order=8.0):
     ax.set_title('Order map of the DTE')
 
 
-def save_ramp_plots(ramp, out_dir):
-    """Write ``ramp_bifurcation.png`` and ``order_map.png``."""
+def save_ramp_plots(ramp, out_dir, files=None):
+    """Write ``ramp_bifurcation.png`` and ``order_map.png``; returns their paths."""
     out = Path(out_dir)
-    paths = []
-    for name, draw in (('ramp_bifurcation', ramp_bifurcation), ('order_map', order_map)):
-        paths.append(_plot(out / f'{name}.png', lambda ax, draw=draw: draw(ax, ramp), (9, 5)))
-    return paths
+    return [_plot(out / f'{name}.png', lambda ax, draw=draw: draw(ax, ramp), (9, 5), files)
+            for name, draw in (('ramp_bifurcation', ramp_bifurcation),
+                               ('order_map', order_map))]
 
 
 def amplitude_overlay(ax, studies, scale=None, direction='down'):

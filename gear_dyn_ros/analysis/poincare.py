@@ -31,12 +31,3 @@ def response_period(points, period_max=32, tol=1e-6):
         if np.max(np.abs(x[period:] - x[:-period])) <= tol:
             return period
     return 0
-
-
-def distinct_points(points, tol=1e-6):
-    """Return the distinct Poincare points (within ``tol``) in order of appearance."""
-    kept = []
-    for p in np.asarray(points, dtype=float):
-        if not any(np.max(np.abs(p - q)) <= tol for q in kept):
-            kept.append(p)
-    return np.array(kept).reshape(-1, 2)

@@ -27,8 +27,8 @@ import sys
 
 import numpy as np
 
+from .builder import non_finite, reduce_window, STAT_COLUMNS, SweepResult
 from .contact import EVENT_COLUMNS, event_rows, JUMP_COLUMNS, jump_rows
-from .sweep import non_finite, STAT_COLUMNS, SweepResult
 from ..core.errors import ConfigError, OutputError
 
 FORMAT = 'gear_dyn_ros.sweep/1'
@@ -120,12 +120,18 @@ def versions():
             'platform': platform.platform()}
 
 
+def stamp():
+    """Return when, with what and by which command line a result file is written."""
+    return {'created': datetime.datetime.now(datetime.timezone.utc).isoformat(
+        timespec='seconds'), 'versions': versions(), 'command': sys.argv}
+
+
 def _write_csv(path, columns, rows, files=None):
     """Write dict rows, in ``columns`` order."""
-    return _write_rows(path, columns, ([row[c] for c in columns] for row in rows), files)
+    return write_rows(path, columns, ([row[c] for c in columns] for row in rows), files)
 
 
-def _write_rows(path, columns, rows, files=None):
+def write_rows(path, columns, rows, files=None):
     """Write sequence rows under a header, atomically; floats as repr (exact round trip)."""
     def write(fh):
         w = csv.writer(fh)
@@ -165,7 +171,8 @@ def plain_json(v):
     return str(v)
 
 
-def _write_json(path, data, files=None):
+def write_json(path, data, files=None):
+    """Write ``data`` as strict, indented JSON (see :func:`plain_json`), atomically."""
     text = json.dumps(plain_json(data), indent=2, allow_nan=False)
     return write_file(path, lambda fh: fh.write(text), files=files)
 
@@ -236,9 +243,7 @@ def save_result(out_dir, results, metadata, plots=False, title=''):
     meta = dict(metadata)
     meta.update({
         'format': FORMAT,
-        'created': datetime.datetime.now(datetime.timezone.utc).isoformat(timespec='seconds'),
-        'versions': versions(),
-        'command': sys.argv,
+        **stamp(),
         'status': 'complete' if complete else 'partial',
         'directions': {d: {'status': r.status, 'message': r.message,
                            'elapsed_s': r.elapsed_s, 'n_omega': int(r.omega.size)}
@@ -246,7 +251,7 @@ def save_result(out_dir, results, metadata, plots=False, title=''):
         'arrays': 'result.npz',
         'files': files,
     })
-    _write_json(out / 'result.json', meta)
+    write_json(out / 'result.json', meta)
     _raise_failed(out, files, 'result.json lists what was written (status partial)')
     return out / 'result.json'
 
@@ -326,14 +331,12 @@ def save_single_run(out_dir, samples, poincare, metadata, period_max=32, period_
     """
     from .plotting import save_simulation_plots
     from .spectra import amplitude_spectrum
-    from .summary import frequency_row
 
     out = Path(out_dir)
     spm = getattr(samples, 'samples_per_mesh', None) or int(
         metadata.get('samples_per_mesh', 32))
-    with np.errstate(all='ignore'):
-        row, points = frequency_row(samples.dte, samples.dte_rate, samples.contact,
-                                    samples.omega, spm, period_max, period_tol)
+    row, points = reduce_window(samples.dte, samples.dte_rate, samples.contact, samples.omega,
+                                spm, period_max, period_tol)
     poincare = points if poincare is None else poincare
     force = getattr(samples, 'force', None)
     bad = non_finite(row, poincare)
@@ -349,32 +352,16 @@ def save_single_run(out_dir, samples, poincare, metadata, period_max=32, period_
     if force is not None:
         columns.append('mesh_force')
     series = [samples.tau, samples.dte, samples.dte_rate, samples.contact.astype(int)]
-    _write_rows(out / 'time_history.csv', columns,
-                zip(*(series + ([force] if force is not None else []))), files)
-    _write_rows(out / 'poincare.csv', ['index', 'dte', 'dte_rate'],
-                ((i, p[0], p[1]) for i, p in enumerate(poincare)), files)
+    write_rows(out / 'time_history.csv', columns,
+               zip(*(series + ([force] if force is not None else []))), files)
+    write_rows(out / 'poincare.csv', ['index', 'dte', 'dte_rate'],
+               ((i, p[0], p[1]) for i, p in enumerate(poincare)), files)
     freq, order, amp = amplitude_spectrum(samples.tau, samples.dte, samples.omega)
-    _write_rows(out / 'spectrum.csv', ['frequency', 'order', 'amplitude'],
-                zip(freq, order, amp), files)
+    write_rows(out / 'spectrum.csv', ['frequency', 'order', 'amplitude'],
+               zip(freq, order, amp), files)
     save_simulation_plots(samples, poincare, order, amp, out, files=files)
     meta = dict(metadata, omega=samples.omega, summary=row, versions=versions(),
                 status='partial' if failed_files(files) else 'complete', files=files)
-    _write_json(out / 'simulation.json', meta)
+    write_json(out / 'simulation.json', meta)
     _raise_failed(out, files, 'simulation.json lists what was written (status partial)')
     return row
-
-
-def save_ramp(out_dir, ramp, metadata):
-    """Write a ramp's Poincare points (CSV) and order map (npz + JSON metadata)."""
-    out = Path(out_dir)
-    files = {}
-    _write_rows(out / 'ramp_poincare.csv', ['time', 'omega', 'dte'],
-                zip(ramp['time'], ramp['omega'], ramp['dte']), files)
-    write_file(out / 'order_map.npz', lambda fh: np.savez_compressed(
-        fh, omega=ramp['map_omega'], orders=ramp['orders'], amplitude=ramp['amplitude']),
-        True, files)
-    _write_json(out / 'ramp.json', dict(metadata, versions=versions(), files=files,
-                                        status='partial' if failed_files(files)
-                                        else 'complete'))
-    _raise_failed(out, files, 'ramp.json lists what was written (status partial)')
-    return [out / 'ramp_poincare.csv', out / 'order_map.npz']

@@ -5,13 +5,17 @@ Each frequency starts from the end state of the previous one (the first from the
 equilibrium), integrates ``transient`` mesh periods without recording and ``record`` mesh
 periods recording the Poincare points and the statistics of lambda bar.  Sweeping the same
 range up and down follows the coexisting branches from both sides (hysteresis).  A
-frequency whose state or any statistic is not finite (the solver's FloatingPointError, or
-an overflow in the statistics) stops that direction: status 'partial', the message names
-the frequency, the frequencies before it are kept.
+frequency whose state or any statistic is not finite (the solver's FloatingPointError or
+IntegrationError, or an overflow in the statistics) stops that direction: status 'partial',
+the message names the frequency, the frequencies before it are kept.  The rows are built
+by :class:`~gear_dyn_ros.analysis.builder.SweepBuilder`, as a recorded bag's are.
+
+Settings come as the three objects of :mod:`gear_dyn_ros.core.settings` or as one flat
+mapping, validated once by :func:`resolve_settings`; the workers get the objects.
 """
 
+from collections.abc import Mapping
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass, field
 import multiprocessing
 import os
 import queue as queue_mod
@@ -20,38 +24,11 @@ import time
 
 import numpy as np
 
-from .summary import frequency_row, SUMMARY_STATS
-from ..core.errors import ConfigError
-from ..core.params import SOLVER
-from ..core.settings import ordered
+from .builder import STAT_COLUMNS, SweepBuilder, SweepResult  # noqa: F401 (the sweep API)
+from ..core.errors import ConfigError, IntegrationError
+from ..core.settings import (DIRECTIONS, IntegratorSettings, ordered, SamplingSettings,
+                             split_settings, WindowSettings)
 from ..engine.solver import GearSolver
-
-STAT_COLUMNS = SUMMARY_STATS + ('period',)
-DIRECTIONS = ('up', 'down')
-
-
-@dataclass
-class SweepResult:
-    """
-    One sweep direction: per frequency the Poincare points and the statistics.
-
-    ``poincare`` is (n_omega, record, 2) of (lambda bar, lambda bar'); ``stats`` maps each
-    of :data:`STAT_COLUMNS` to an (n_omega,) array.  ``status`` is 'complete' or 'partial'
-    (with ``message`` saying why; the frequencies done are kept).
-    """
-
-    direction: str
-    omega: np.ndarray
-    poincare: np.ndarray
-    stats: dict
-    status: str = 'complete'
-    message: str = ''
-    elapsed_s: float = 0.0
-    label: str = ''
-    extra: dict = field(default_factory=dict)
-
-    def __len__(self):
-        return self.omega.size
 
 
 def omega_grid(start, stop, step):
@@ -70,17 +47,37 @@ def omega_grid(start, stop, step):
     return np.array([float(f'{w:.12g}') for w in grid])
 
 
-def solver_options(settings):
-    """Validate solver settings from a partial mapping, filling the defaults."""
-    out = {k: s.default for k, s in SOLVER.items()}
-    for k, v in settings.items():
-        if k not in SOLVER:
-            raise ConfigError(f'{k}: unknown solver setting; allowed: ' + ', '.join(SOLVER))
-        out[k] = SOLVER[k].validate(v)
-    return out
+def resolve_settings(settings=None, samples_per_mesh=None):
+    """
+    Return ``(IntegratorSettings, SamplingSettings, WindowSettings)`` from either form.
+
+    ``settings`` is None (every default), a flat mapping of setting keys (validated here,
+    once, by :func:`~gear_dyn_ros.core.settings.split_settings`; an unknown key or a bad
+    value raises ConfigError naming it) or the three settings objects, used as they are.
+    ``samples_per_mesh`` (None: the settings' own) sets the sampling resolution; given
+    both ways with different values it raises ConfigError.
+    """
+    if settings is None or isinstance(settings, Mapping):
+        values = dict(settings or {})
+        if samples_per_mesh is not None:
+            if values.get('samples_per_mesh', samples_per_mesh) != samples_per_mesh:
+                raise ConfigError(f"samples_per_mesh: given twice ({values['samples_per_mesh']!r}"
+                                  f' in the settings, {samples_per_mesh!r} as an argument)')
+            values['samples_per_mesh'] = samples_per_mesh
+        return split_settings(values)
+    objects = tuple(settings)
+    kinds = (IntegratorSettings, SamplingSettings, WindowSettings)
+    if len(objects) != 3 or not all(isinstance(o, k) for o, k in zip(objects, kinds)):
+        raise ConfigError('settings: invalid value; allowed: a mapping of settings or '
+                          '(IntegratorSettings, SamplingSettings, WindowSettings)')
+    integrator, sampling, window = objects
+    if samples_per_mesh is not None and samples_per_mesh != sampling.samples_per_mesh:
+        raise ConfigError(f'samples_per_mesh: given twice ({sampling.samples_per_mesh!r} in '
+                          f'the sampling settings, {samples_per_mesh!r} as an argument)')
+    return integrator, sampling, window
 
 
-def run_sweep(model, omegas, direction='up', settings=None, samples_per_mesh=32,
+def run_sweep(model, omegas, direction='up', settings=None, samples_per_mesh=None,
               progress=None, label='', keep_solver=False):
     """
     Sweep ``omegas`` in the given direction with continuation.
@@ -89,8 +86,10 @@ def run_sweep(model, omegas, direction='up', settings=None, samples_per_mesh=32,
     ----------
     model : :class:`gear_dyn_ros.core.model.Dimensionless`.
     omegas : frequencies W; sorted ascending for 'up' and descending for 'down'.
-    settings : solver settings (see :data:`gear_dyn_ros.core.params.SOLVER`).
-    samples_per_mesh : phase-grid resolution (RK4 steps are a multiple of it).
+    settings : a flat mapping of settings or the three settings objects (see
+        :func:`resolve_settings`).
+    samples_per_mesh : phase-grid resolution (RK4 steps are a multiple of it); None: the
+        settings' (default 32).
     progress : callable called with 1 after each frequency, or None.
     keep_solver : also return the solver, at the end of the last frequency (to record
         more of the branch reached, e.g. a time history).
@@ -99,53 +98,29 @@ def run_sweep(model, omegas, direction='up', settings=None, samples_per_mesh=32,
     'partial' and a message ``stopped at omega = W: ...``; nothing non-finite is kept.
     """
     omegas = ordered(omegas, direction)
-    opts = solver_options(settings or {})
-    n, rec = omegas.size, opts['record']
-    poincare = np.full((n, rec, 2), np.nan)
-    stats = {c: np.full(n, np.nan) for c in STAT_COLUMNS}
-    solver_kw = {k: opts[k] for k in ('steps_per_natural_period', 'min_steps_per_mesh',
-                                      'rtol', 'atol', 'poincare_phase')}
+    integrator, sampling, window = resolve_settings(settings, samples_per_mesh)
+    spm = sampling.samples_per_mesh
+    builder = SweepBuilder(direction, window, label, window.record)
     t0 = time.perf_counter()
-    status, message, done = 'complete', '', 0
     solver = None
-    for i, w in enumerate(omegas):
+    for w in omegas:
         try:
             if solver is None:
-                solver = GearSolver(model, float(w), samples_per_mesh, opts['method'],
-                                    **solver_kw)
+                solver = GearSolver(model, float(w), spm, integrator=integrator,
+                                    poincare_phase=sampling.poincare_phase)
             else:
                 solver.set_omega(float(w))
-            solver.skip(opts['transient'])
-            samples = solver.step(n_mesh=rec)
-            with np.errstate(all='ignore'):
-                row, points = frequency_row(samples.dte, samples.dte_rate, samples.contact,
-                                            float(w), samples_per_mesh, opts['period_max'],
-                                            opts['period_tol'])
-            bad = non_finite(row, points)
-            if bad:
-                raise FloatingPointError(f'non-finite {", ".join(bad)} (the response '
-                                         'overflows float range)')
-        except (FloatingPointError, OverflowError, ZeroDivisionError, ConfigError) as exc:
-            status, message = 'partial', f'stopped at omega = {w:.6g}: {exc}'
+            solver.skip(window.transient)
+            samples = solver.step(n_mesh=window.record)
+            builder.add_window(float(w), samples.dte, samples.dte_rate, samples.contact, spm)
+        except (FloatingPointError, OverflowError, ZeroDivisionError, IntegrationError,
+                ConfigError) as exc:
+            builder.stop(w, exc)
             break
-        poincare[i, :points.shape[0]] = points
-        for c in STAT_COLUMNS:
-            stats[c][i] = row[c]
-        done = i + 1
         if progress is not None:
             progress(1)
-    result = SweepResult(direction, omegas[:done], poincare[:done],
-                         {c: v[:done] for c, v in stats.items()}, status, message,
-                         time.perf_counter() - t0, label)
+    result = builder.result(time.perf_counter() - t0)
     return (result, solver) if keep_solver else result
-
-
-def non_finite(row, points=None):
-    """Return the names of the statistics in ``row`` (and 'poincare') that are not finite."""
-    bad = [c for c in STAT_COLUMNS if not np.isfinite(row[c])]
-    if points is not None and not np.all(np.isfinite(points)):
-        bad.append('poincare')
-    return bad
 
 
 _QUEUE = None
@@ -228,26 +203,32 @@ def run_tasks(tasks, workers=None, progress=False):
     return results
 
 
-def sweep(model, omegas, directions=DIRECTIONS, settings=None, samples_per_mesh=32,
+def sweep(model, omegas, directions=DIRECTIONS, settings=None, samples_per_mesh=None,
           workers=None, progress=False, label=''):
-    """Up and/or down sweeps of one model in parallel; returns {direction: SweepResult}."""
-    tasks = [(model, omegas, d, settings, samples_per_mesh) for d in directions]
+    """
+    Up and/or down sweeps of one model in parallel; returns {direction: SweepResult}.
+
+    ``settings`` and ``samples_per_mesh`` as for :func:`run_sweep`, validated once here.
+    """
+    settings = resolve_settings(settings, samples_per_mesh)
+    tasks = [(model, omegas, d, settings) for d in directions]
     results = run_tasks(tasks, workers, progress)
     for r in results:
         r.label = label
     return {r.direction: r for r in results}
 
 
-def sweep_grid(models, omegas, directions=DIRECTIONS, settings=None, samples_per_mesh=32,
+def sweep_grid(models, omegas, directions=DIRECTIONS, settings=None, samples_per_mesh=None,
                workers=None, progress=False):
     """
     Sweeps of several models (e.g. a backlash x damping grid) all in one process pool.
 
     ``models`` maps a label to a Dimensionless model; returns {label: {direction: result}}.
+    ``settings`` and ``samples_per_mesh`` as for :func:`run_sweep`, validated once here.
     """
+    settings = resolve_settings(settings, samples_per_mesh)
     labels = list(models)
-    tasks = [(models[k], omegas, d, settings, samples_per_mesh) for k in labels
-             for d in directions]
+    tasks = [(models[k], omegas, d, settings) for k in labels for d in directions]
     results = run_tasks(tasks, workers, progress)
     out = {k: {} for k in labels}
     for (k, d), r in zip([(k, d) for k in labels for d in directions], results):

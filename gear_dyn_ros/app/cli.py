@@ -23,7 +23,7 @@ from ..core.config import list_presets, load_config, parse_override
 from ..core.errors import ConfigError, GearDynError
 from ..core.model import dimensionless_model
 from ..core.params import SAMPLING, SOLVER
-from ..core.settings import flat_settings, split_settings
+from ..core.settings import flat_settings, split_settings, WindowSettings
 
 DEFAULT_OMEGA = (0.2, 3.5, 0.01)
 #: Exit status: complete.
@@ -274,9 +274,8 @@ def cmd_sweep(args):
         models[label] = model
         info[label] = (cfg, scales)
     args.out.mkdir(parents=True, exist_ok=True)
-    all_results = sweep_grid(models, omegas, directions, _solver_dict(settings),
-                             settings[1].samples_per_mesh,
-                             args.workers, progress=not args.no_progress and sys.stderr.isatty())
+    all_results = sweep_grid(models, omegas, directions, settings, workers=args.workers,
+                             progress=not args.no_progress and sys.stderr.isatty())
     index = []
     status = EXIT_OK
     for label, results in all_results.items():
@@ -329,8 +328,8 @@ def cmd_simulate(args):
     cfg, model, scales = _model(args)
     settings = _settings(args)
     integrator, sampling, window = settings
-    solver = GearSolver(model, args.omega, sampling.samples_per_mesh,
-                        poincare_phase=sampling.poincare_phase, **integrator.as_dict())
+    solver = GearSolver(model, args.omega, sampling.samples_per_mesh, integrator=integrator,
+                        poincare_phase=sampling.poincare_phase)
     try:
         solver.skip(window.transient)
         poincare, stats, samples = solver.record(window.record, samples=True)
@@ -355,7 +354,8 @@ def cmd_analyze(args):
     """Run ``gear-dyn analyze`` (exit status: see :data:`ANALYZE_EPILOG`)."""
     from ..bags.segments import analyze_bag_file, save_analysis
 
-    analysis = analyze_bag_file(args.bag, args.transient, args.record, at=args.at or ())
+    window = WindowSettings(transient=args.transient, record=args.record)
+    analysis = analyze_bag_file(args.bag, window=window, at=args.at or ())
     if args.at and analysis.ramp is not None:
         raise ConfigError(f'--at {args.at[0]}: {args.bag} has no steps to pick from (a ramp)')
     for i, w in enumerate(analysis.warnings):

@@ -25,6 +25,7 @@ from ..analysis.plotting import (amplitude_overlay, bifurcation_overlay, save_fi
 from ..analysis.sweep import omega_grid, run_sweep, sweep_grid
 from ..core.config import load_config
 from ..core.model import dimensionless_model
+from ..core.settings import flat_settings, split_settings
 
 INCH = 0.0254
 GEOMETRY_FILE = 'nasa_12_36_geometry.yaml'
@@ -290,16 +291,16 @@ def check_damping(studies):
     ]
 
 
-def regimes(model, settings, spm, out_dir):
-    """Fig. 24: the four regimes on their branches; returns findings."""
+def regimes(model, settings, out_dir):
+    """Fig. 24: the four regimes on their branches (``settings``: the three objects)."""
     findings = []
     grid = omega_grid(0.2, 3.5, 0.01)
     for label, w, direction, paper, period_paper in REGIMES:
         path = grid[grid < w] if direction == 'up' else grid[grid > w]
         omegas = np.append(path, w)
-        _, solver = run_sweep(model, omegas, direction, settings, spm, keep_solver=True)
-        points, _, samples = solver.record(settings['record'], samples=True)
-        samples.samples_per_mesh = spm
+        _, solver = run_sweep(model, omegas, direction, settings, keep_solver=True)
+        points, _, samples = solver.record(settings[2].record, samples=True)
+        samples.samples_per_mesh = settings[1].samples_per_mesh
         row = res.save_single_run(Path(out_dir) / f'fig24_{label}', samples, points,
                                   {'case': label, 'direction': direction})
         ours = row['period']
@@ -371,18 +372,19 @@ def run_paper_study(out_dir, workers=None, progress=False, omega=(0.2, 3.5, 0.01
     t0 = time.perf_counter()
     cfg = load_config('nasa_12_36')
     models = _models(cfg)
-    settings = {'transient': transient, 'record': record}
+    settings = split_settings({'transient': transient, 'record': record,
+                               'samples_per_mesh': samples_per_mesh})
     omegas = omega_grid(*omega)
     unique = {k: m for k, m in models.items()
               if k in ('forward', 'reverse') or m not in (models['forward'],)}
-    done = sweep_grid(unique, omegas, ('up', 'down'), settings, samples_per_mesh, workers,
-                      progress)
+    done = sweep_grid(unique, omegas, ('up', 'down'), settings, workers=workers,
+                      progress=progress)
     for k, m in models.items():
         if k not in done:
             done[k] = done['forward']
     t_sweeps = time.perf_counter() - t0
-    from ..analysis.sweep import solver_options
-    full = solver_options(settings)
+    integrator, sampling, window = settings
+    full = dict(flat_settings(integrator, window), poincare_phase=sampling.poincare_phase)
     scales = {f'b={b}in': b * INCH for b in BACKLASH_IN}
     means = {f'b={b}in': _backlash_config(cfg, 2 * b * INCH)['flanks']['forward'][
         'stiffness']['mean'] for b in BACKLASH_IN}
@@ -400,7 +402,7 @@ def run_paper_study(out_dir, workers=None, progress=False, omega=(0.2, 3.5, 0.01
     findings, fw_rows = check_forward(done['forward'])
     rv_findings, rv_rows = check_reverse(done['reverse'])
     findings += rv_findings
-    findings += regimes(models['forward'], full, samples_per_mesh, out)
+    findings += regimes(models['forward'], settings, out)
     findings += check_backlash(backlash, scales, means)
     findings += check_damping(damping)
     tables = {'forward': _events_md(fw_rows, TABLE2), 'reverse': _events_md(rv_rows, TABLE3)}

@@ -2,11 +2,14 @@
 Turn a recorded sim_node bag into sweep results: steps from markers, speed plateaus, ramps.
 
 A bag from sweep_commander carries step markers (W, speed, and the simulated-time windows
-of each step's transient and recorded mesh periods); each recorded window is reduced with
-the same :func:`~gear_dyn_ros.analysis.summary.frequency_row` as the offline sweep.  A bag
-without markers is cut into plateaus of constant sample interval (constant speed), whose
-first ``transient`` mesh periods are dropped.  A bag whose speed never holds still is a
-ramp: Poincare points against the instantaneous W, and an order map of the DTE.
+of each step's transient and recorded mesh periods); each recorded window is reduced and
+collected by the offline sweep's :class:`~gear_dyn_ros.analysis.builder.SweepBuilder`, so
+the two roads give the same numbers (non-finite values, here missing data, are kept; see
+:mod:`gear_dyn_ros.analysis.builder`).  A bag without markers is cut into plateaus of
+constant sample interval (constant speed), whose first ``transient`` mesh periods are
+dropped.  A bag whose speed never holds still is a ramp: Poincare points against the
+instantaneous W, and an order map of the DTE (the spectra of
+:func:`~gear_dyn_ros.analysis.spectra.window_amplitudes`).
 
 :class:`BagAnalyzer` does all three in one streaming pass over the samples, in log-time
 order: a step's window is reduced as soon as the stream has passed its end, a plateau as
@@ -16,27 +19,30 @@ temporary file past :data:`SPILL` points.  Memory is bounded by one step's data,
 the bag's length.  :func:`analyze_bag_file` (what ``gear-dyn analyze`` runs) reads a bag
 file this way; :func:`analyze_bag` analyzes a :class:`~gear_dyn_ros.bags.reader.SimBagData`
 already in memory; :func:`save_analysis` writes the result files, ``result.json`` last.
+Both take the sweep-window settings (``transient`` and ``record`` of plateaus, the period
+search) as a :class:`~gear_dyn_ros.core.settings.WindowSettings` or as separate values.
+A bag that gives nothing to analyze raises :class:`~gear_dyn_ros.core.errors.BagError`; a
+bad option :class:`~gear_dyn_ros.core.errors.ConfigError`.
 """
 
 from bisect import bisect_right
 from collections import deque
-import csv
 from dataclasses import dataclass, field
-import datetime
 import heapq
 import json
 import math
 from pathlib import Path
 import re
-import sys
 import tempfile
 
 import numpy as np
 
 from .reader import BATCH, Block, describe_damage, SimBagStream
-from ..analysis.summary import frequency_row
-from ..analysis.sweep import SweepResult
-from ..core.errors import ConfigError
+from ..analysis import results as res
+from ..analysis.builder import reduce_window, SweepBuilder
+from ..analysis.spectra import amplitude_spectrum, mesh_orders, window_amplitudes
+from ..core.errors import BagError, ConfigError
+from ..core.settings import WindowSettings
 
 FORMAT = 'gear_dyn_ros.bag_analysis/1'
 #: Samples kept after they were analyzed, for step markers that come after their samples.
@@ -80,7 +86,7 @@ class BagAnalysis:
     (problems and damage included); ``notes`` every annotation that is not a step marker
     ({time, text}, or {time, data} for JSON); ``at`` the (W asked, StepWindow) nearest to
     each ``--at`` value per study label and direction; ``windows`` every step window (only
-    with ``keep_windows``).
+    with ``keep_windows``); ``window`` the sweep-window settings it was analyzed with.
     """
 
     groups: dict = field(default_factory=dict)
@@ -101,6 +107,7 @@ class BagAnalysis:
     markers: int = 0
     at: list = field(default_factory=list)
     damage: str = ''
+    window: WindowSettings = field(default_factory=WindowSettings)
 
     def add_problem(self, text):
         """Record a reason the result is partial."""
@@ -295,9 +302,10 @@ class _Step:
 class _Plateaus:
     """Plateaus of constant sample interval, found as the samples stream past."""
 
-    def __init__(self, an, transient, record, rel_tol=1e-7):
+    def __init__(self, an, rel_tol=1e-7):
         self.an = an
-        self.transient, self.record, self.rel_tol = transient, record, rel_tol
+        self.transient, self.record = an.window.transient, an.window.record
+        self.rel_tol = rel_tol
         self.prev_t = self.prev_d = None
         self.index = 0
         self.start, self.start_t = 0, None
@@ -535,7 +543,6 @@ class _Ramp:
             self.b, self.wn, self.spm = self.an.config_at(t[0])
             self.n = self.window_periods * self.spm
             self.hop = max(self.n // 2, 1)
-            self.win = np.hanning(self.n)
             d = np.diff(t, prepend=t[0] - (t[1] - t[0]))
         else:
             d = np.diff(t, prepend=self.prev_t)
@@ -560,9 +567,7 @@ class _Ramp:
         starts = np.arange(0, lam.size - n + 1, hop)
         view = np.lib.stride_tricks.sliding_window_view
         with np.errstate(all='ignore'):
-            segs = view(lam, n)[starts]
-            segs = segs - segs.mean(axis=1, keepdims=True)
-            spectra = 2 * np.abs(np.fft.rfft(segs * self.win, axis=1)) / self.win.sum()
+            spectra = window_amplitudes(view(lam, n)[starts])
             centers = view(omega, n)[starts].mean(axis=1)
         self.columns.add(spectra, centers)
         nxt = starts[-1] + hop
@@ -573,7 +578,7 @@ class _Ramp:
 
     def result(self):
         n = self.window_periods * (self.spm or 1)
-        orders = np.fft.rfftfreq(n, 1.0 / (self.spm or 1))
+        orders = mesh_orders(n, self.spm or 1)
         centers, amplitude = self.columns.result(orders.size)
         return RampResult(self.points, centers, orders, amplitude, self.columns.group,
                           self.spm)
@@ -593,13 +598,14 @@ class BagAnalyzer:
     :meth:`event` (or :meth:`config`, :meth:`note`, :meth:`samples`, :meth:`gap`), then
     call :meth:`finish`.  Until a step marker is seen the plateau and ramp analyses run
     alongside; a valid marker makes it a marked sweep, a plateau long enough a plateau bag.
-    ``at``: W values whose nearest step windows (per label and direction) are kept.
+    ``window``: the :class:`~gear_dyn_ros.core.settings.WindowSettings` (None: the
+    defaults); ``at``: W values whose nearest step windows (per label and direction) are
+    kept.
     """
 
-    def __init__(self, transient=1000, record=200, period_max=32, period_tol=1e-6, at=(),
-                 keep_windows=False):
-        self.transient, self.record = transient, record
-        self.period_max, self.period_tol = period_max, period_tol
+    def __init__(self, window=None, at=(), keep_windows=False):
+        self.window = WindowSettings() if window is None else window
+        self.transient, self.record = self.window.transient, self.window.record
         self.at = [float(w) for w in at]
         self.keep_windows = keep_windows
         self.configs, self.times = [], []
@@ -608,7 +614,7 @@ class BagAnalyzer:
         self.spm_min = self.spm_max = None
         self.pending, self.pending_n, self.dropped = deque(), 0, (0, None, None)
         self.mode = None
-        self.plateaus = _Plateaus(self, transient, record)
+        self.plateaus = _Plateaus(self)
         self.ramp = _Ramp(self)
         self.waiting, self.active, self.seq = [], [], 0
         self.history, self.history_n = deque(), 0
@@ -820,12 +826,12 @@ class BagAnalyzer:
                                                   step.label), (step.t_record, step.seq))
 
     def add_window(self, source, w, seq):
-        """Reduce a step window; file its row by source, label and direction (``seq`` order)."""
-        with np.errstate(all='ignore'):
-            row, points = frequency_row(w.dte, w.dte_rate, w.contact, w.omega,
-                                        w.samples_per_mesh, self.period_max, self.period_tol)
-        self.groups[source].setdefault(w.label, {}).setdefault(w.direction, []).append(
-            (seq, w.omega, row, points))
+        """Reduce a step window into its source's, label's and direction's builder."""
+        by_dir = self.groups[source].setdefault(w.label, {})
+        if w.direction not in by_dir:
+            by_dir[w.direction] = SweepBuilder(w.direction, self.window, w.label)
+        by_dir[w.direction].add_window(w.omega, w.dte, w.dte_rate, w.contact,
+                                       w.samples_per_mesh, finite=False, key=seq)
         if self.keep_windows:
             self.windows[source].append(w)
         for target in self.at:
@@ -845,15 +851,15 @@ class BagAnalyzer:
 
         ``damaged``, ``problems``, ``warnings``, ``topics`` and ``damage`` come from the
         reader.  With ``strict``, a bag that gives nothing to analyze (no usable model
-        configuration, no complete step, too few samples) raises ConfigError naming it.
+        configuration, no complete step, too few samples) raises BagError naming it.
         """
         if not self.configs:
             if self.config_errors:
                 where, why, _ = self.config_errors[0]
-                raise ConfigError(f'{path}: no usable model configuration ({where}: {why})')
-            raise ConfigError(f'{path}: no model configuration (topic ending in '
-                              '/model_config); the bag was not written by sim_node or lost '
-                              'its start')
+                raise BagError(f'{path}: no usable model configuration ({where}: {why})')
+            raise BagError(f'{path}: no model configuration (topic ending in '
+                           '/model_config); the bag was not written by sim_node or lost '
+                           'its start')
         for where, why, source in self.config_errors:
             text = f'model configuration from {where} unusable ({why}): ignored'
             if source == 'metadata':
@@ -872,7 +878,7 @@ class BagAnalyzer:
         source = self.mode or 'ramp'
         result = BagAnalysis(source=source, bag=str(path), topics=dict(topics or {}),
                              damaged=list(damaged), damage=damage, markers=self.markers,
-                             samples=self.samples_n)
+                             samples=self.samples_n, window=self.window)
         result.time_range = (self.t_first, self.t_last) if self.t_first is not None else None
         result.model_at_start = self.first_model or self.meta_model
         if not _shallow(result.model_at_start):
@@ -906,42 +912,53 @@ class BagAnalyzer:
 
     def _check(self, result, path):
         if result.source == 'markers' and not result.groups:
-            raise ConfigError(f'{path}: no step could be analyzed ({self.markers} step '
-                              f'markers; first: {result.problems[0] if result.problems else "?"})')
+            raise BagError(f'{path}: no step could be analyzed ({self.markers} step '
+                           f'markers; first: {result.problems[0] if result.problems else "?"})')
         if result.source == 'ramp' and result.ramp is None:
             spm = self.configs[0][2]
-            raise ConfigError(f'{path}: too short to analyze ({self.samples_n} DTE samples, '
-                              f'fewer than one mesh period of {spm})')
+            raise BagError(f'{path}: too short to analyze ({self.samples_n} DTE samples, '
+                           f'fewer than one mesh period of {spm})')
 
     def _results(self, source):
-        out = {}
-        for label, by_dir in self.groups[source].items():
-            out[label] = {}
-            for direction, rows in by_dir.items():
-                rows.sort(key=lambda r: r[0])
-                record = min(len(r[3]) for r in rows)
-                poincare = np.full((len(rows), record, 2), np.nan)
-                stats = {c: np.full(len(rows), np.nan) for c in rows[0][2]}
-                for i, (_, _, row, points) in enumerate(rows):
-                    poincare[i] = points[:record]
-                    for c in stats:
-                        stats[c][i] = row[c]
-                out[label][direction] = SweepResult(direction, np.array([r[1] for r in rows]),
-                                                    poincare, stats, label=label)
-        return out
+        return {label: {d: builder.result() for d, builder in by_dir.items()}
+                for label, by_dir in self.groups[source].items()}
 
 
-def analyze_bag_file(path, transient=1000, record=200, period_max=32, period_tol=1e-6,
-                     at=()):
+def window_settings(window=None, transient=None, record=None, period_max=None,
+                    period_tol=None):
+    """
+    Return the sweep-window settings of an analysis, validated once.
+
+    ``window`` is a :class:`~gear_dyn_ros.core.settings.WindowSettings`, or None to build
+    one from the separate values (those left None take their defaults).  A bad value, or
+    both forms at once, raises ConfigError.
+    """
+    values = {k: v for k, v in (('transient', transient), ('record', record),
+                                ('period_max', period_max), ('period_tol', period_tol))
+              if v is not None}
+    if window is None:
+        return WindowSettings(**values)
+    if not isinstance(window, WindowSettings):
+        raise ConfigError(f'window: invalid value {window!r}; allowed: a WindowSettings')
+    if values:
+        raise ConfigError(f'{next(iter(values))}: given twice (in window and on its own)')
+    return window
+
+
+def analyze_bag_file(path, transient=None, record=None, period_max=None, period_tol=None,
+                     at=(), window=None):
     """
     Read and analyze a bag file in one streaming pass; returns a :class:`BagAnalysis`.
 
     This is what ``gear-dyn analyze`` runs.  Damage is skipped and listed (the result is
-    then 'partial'); a bag that gives nothing to analyze raises ConfigError naming it and
-    what is wrong.  ``at``: W values whose nearest step windows are kept (``--at``).
+    then 'partial'); a bag that gives nothing to analyze raises BagError naming it and
+    what is wrong.  The window settings: ``window`` or the separate values (see
+    :func:`window_settings`).  ``at``: W values whose nearest step windows are kept
+    (``--at``).
     """
+    an = BagAnalyzer(window_settings(window, transient, record, period_max, period_tol),
+                     at=at)
     stream = SimBagStream(path)
-    an = BagAnalyzer(transient, record, period_max, period_tol, at=at)
     for event in stream.events():
         an.event(event)
     stream.check()
@@ -949,9 +966,11 @@ def analyze_bag_file(path, transient=1000, record=200, period_max=32, period_tol
                      stream.damage_text(), strict=True)
 
 
-def analyze_bag(bag, transient=1000, record=200, period_max=32, period_tol=1e-6, at=()):
+def analyze_bag(bag, transient=None, record=None, period_max=None, period_tol=None, at=(),
+                window=None):
     """Segment and analyze a :class:`~gear_dyn_ros.bags.reader.SimBagData` in memory."""
-    an = BagAnalyzer(transient, record, period_max, period_tol, at=at, keep_windows=True)
+    an = BagAnalyzer(window_settings(window, transient, record, period_max, period_tol),
+                     at=at, keep_windows=True)
     if getattr(bag, 'metadata_config', None):
         an.config(None, bag.metadata_config, 'metadata')
     for t, cfg in bag.configs:
@@ -971,52 +990,32 @@ def analyze_bag(bag, transient=1000, record=200, period_max=32, period_tol=1e-6,
 
 # -- output -------------------------------------------------------------------------------
 
-def _cell(v):
-    if isinstance(v, (float, np.floating)):
-        return repr(float(v)) if math.isfinite(v) else ''
-    if isinstance(v, np.integer):
-        return int(v)
-    return v
+def _save_window(out, w, meta, plots, window):
+    """
+    Write one step window's time history, Poincare points, spectrum (and plots).
 
-
-def _write_csv(res, path, columns, rows, files):
-    def write(fh):
-        w = csv.writer(fh)
-        w.writerow(columns)
-        for row in rows:
-            w.writerow([_cell(v) for v in row])
-    return res.write_file(path, write, files=files)
-
-
-def _write_json(res, path, data, files=None):
-    text = json.dumps(res.plain_json(data), indent=2, allow_nan=False)
-    return res.write_file(path, lambda fh: fh.write(text), files=files)
-
-
-def _stamp(res):
-    return {'created': datetime.datetime.now(datetime.timezone.utc).isoformat(
-        timespec='seconds'), 'versions': res.versions(), 'command': sys.argv}
-
-
-def _save_window(res, out, w, meta, plots):
-    """Write one step window's time history, Poincare points, spectrum (and plots)."""
+    With plots this is ``gear-dyn simulate``'s
+    :func:`~gear_dyn_ros.analysis.results.save_single_run` (which refuses a window with
+    non-finite samples); without, the same tables are written as they are (NaN rates of a
+    bag without ``dte_rate`` as empty cells, the contact states as the bag's numbers).
+    """
     if plots:
-        return res.save_single_run(out, w, None, meta)
-    from ..analysis.spectra import amplitude_spectrum
+        return res.save_single_run(out, w, None, meta, window.period_max, window.period_tol)
+    row, points = reduce_window(w.dte, w.dte_rate, w.contact, w.omega, w.samples_per_mesh,
+                                window.period_max, window.period_tol)
     with np.errstate(all='ignore'):
-        row, points = frequency_row(w.dte, w.dte_rate, w.contact, w.omega, w.samples_per_mesh)
         freq, order, amp = amplitude_spectrum(w.tau, w.dte, w.omega)
     out.mkdir(parents=True, exist_ok=True)
     files = {}
-    _write_csv(res, out / 'time_history.csv', ['tau', 'dte', 'dte_rate', 'contact'],
-               zip(w.tau, w.dte, w.dte_rate, w.contact), files)
-    _write_csv(res, out / 'poincare.csv', ['index', 'dte', 'dte_rate'],
-               ((i, p[0], p[1]) for i, p in enumerate(points)), files)
-    _write_csv(res, out / 'spectrum.csv', ['frequency', 'order', 'amplitude'],
-               zip(freq, order, amp), files)
+    res.write_rows(out / 'time_history.csv', ['tau', 'dte', 'dte_rate', 'contact'],
+                   zip(w.tau, w.dte, w.dte_rate, w.contact), files)
+    res.write_rows(out / 'poincare.csv', ['index', 'dte', 'dte_rate'],
+                   ((i, p[0], p[1]) for i, p in enumerate(points)), files)
+    res.write_rows(out / 'spectrum.csv', ['frequency', 'order', 'amplitude'],
+                   zip(freq, order, amp), files)
     failed = res.failed_files(files)
-    _write_json(res, out / 'simulation.json', dict(
-        meta, **_stamp(res), omega=w.omega, summary=row, files=files,
+    res.write_json(out / 'simulation.json', dict(
+        meta, **res.stamp(), omega=w.omega, summary=row, files=files,
         status='partial' if failed else 'complete'))
     if failed:
         raise res.OutputError(5, files[failed[0]]['error'], out / failed[0],
@@ -1024,30 +1023,20 @@ def _save_window(res, out, w, meta, plots):
     return row
 
 
-def _save_ramp(res, out, analysis, base, plots):
+def _save_ramp(out, analysis, base, plots):
     """Write a ramp's Poincare points, order map (and plots); returns the files dict."""
     ramp = analysis.ramp
     files = {}
-    _write_csv(res, out / 'ramp_poincare.csv', ['time', 'omega', 'dte'],
-               (row for arr in ramp.points.blocks() for row in arr.tolist()), files)
+    res.write_rows(out / 'ramp_poincare.csv', ['time', 'omega', 'dte'],
+                   (row for arr in ramp.points.blocks() for row in arr.tolist()), files)
     res.write_file(out / 'order_map.npz', lambda fh: np.savez_compressed(
         fh, omega=ramp.map_omega, orders=ramp.orders, amplitude=ramp.amplitude,
         windows_per_column=np.array(ramp.windows_per_column)), True, files)
     if plots:
-        from ..analysis import plotting
-        view = ramp.plot_view()
-        for name, draw in (('ramp_bifurcation.png', plotting.ramp_bifurcation),
-                           ('order_map.png', plotting.order_map)):
-            path = out / name
-            try:
-                plotting.save_figure(lambda ax, draw=draw: draw(ax, view), path)
-            except OSError as exc:
-                files[name] = {'status': 'failed', 'error': exc.strerror or str(exc),
-                               'errno': exc.errno}
-            else:
-                files[name] = {'status': 'written', 'bytes': path.stat().st_size}
-    _write_json(res, out / 'ramp.json', dict(
-        base, **_stamp(res), files=dict(files), windows_per_column=ramp.windows_per_column,
+        from ..analysis.plotting import save_ramp_plots
+        save_ramp_plots(ramp.plot_view(), out, files)
+    res.write_json(out / 'ramp.json', dict(
+        base, **res.stamp(), files=dict(files), windows_per_column=ramp.windows_per_column,
         status='partial' if res.failed_files(files) or analysis.status != 'complete'
         else 'complete'), files)
     return files
@@ -1067,11 +1056,10 @@ def save_analysis(analysis, out_dir, plots=True, title=''):
     {'lines': summary lines, 'folders': sweep folders, 'rows': [(W, row)] of ``--at``};
     raises the first OutputError after writing all it can.
     """
-    from ..analysis import results as res
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    _write_json(res, out / 'result.json', {'format': FORMAT, 'status': 'writing',
-                                           'bag': analysis.bag})
+    res.write_json(out / 'result.json', {'format': FORMAT, 'status': 'writing',
+                                         'bag': analysis.bag})
     report = {'lines': [], 'folders': [], 'rows': []}
     errors = []
     for target, w in analysis.at:
@@ -1079,7 +1067,8 @@ def save_analysis(analysis, out_dir, plots=True, title=''):
         folder = out / name
         meta = dict(analysis.metadata(), omega=w.omega, direction=w.direction, at=target)
         try:
-            report['rows'].append((w.omega, _save_window(res, folder, w, meta, plots)))
+            report['rows'].append((w.omega, _save_window(folder, w, meta, plots,
+                                                         analysis.window)))
         except ConfigError as exc:
             analysis.add_problem(f'--at {target}: {folder.name} not written ({exc})')
         except OSError as exc:
@@ -1089,7 +1078,7 @@ def save_analysis(analysis, out_dir, plots=True, title=''):
     files = {}
     index = []
     if analysis.ramp is not None:
-        files = _save_ramp(res, out, analysis, base, plots)
+        files = _save_ramp(out, analysis, base, plots)
         r = analysis.ramp
         span = f'W {r.points.lo:.4f} .. {r.points.hi:.4f}' if r.points.hi >= r.points.lo else (
             'W unknown')
@@ -1099,11 +1088,11 @@ def save_analysis(analysis, out_dir, plots=True, title=''):
         sub = out / label if label else out
         if label:
             sub.mkdir(parents=True, exist_ok=True)
-            _write_json(res, sub / 'result.json', {'format': FORMAT, 'status': 'writing',
-                                                   'bag': analysis.bag})
+            res.write_json(sub / 'result.json', {'format': FORMAT, 'status': 'writing',
+                                                 'bag': analysis.bag})
         if analysis.status != 'complete':
             for r in results.values():
-                r.status, r.message = 'partial', analysis.summary()
+                r.mark_partial(analysis.summary())
         meta = dict(base, grid_point=label, config=analysis.config)
         try:
             path = res.save_result(sub, results, meta, plots=plots,
@@ -1120,8 +1109,8 @@ def save_analysis(analysis, out_dir, plots=True, title=''):
     if '' not in analysis.groups:
         complete = (analysis.status == 'complete' and not errors and not res.failed_files(
             files) and all(i['status'] == 'complete' for i in index))
-        _write_json(res, out / 'result.json', dict(
-            base, **_stamp(res), format=FORMAT, status='complete' if complete else 'partial',
+        res.write_json(out / 'result.json', dict(
+            base, **res.stamp(), format=FORMAT, status='complete' if complete else 'partial',
             results=index, files=files))
         if res.failed_files(files) and not errors:
             name = res.failed_files(files)[0]

@@ -265,8 +265,9 @@ NODE = _table(
 )
 
 
-#: Parameters of the ROS node ``gear_dyn_sweep`` (executable ``sweep_commander``).
-COMMANDER = _table(
+#: Parameters of the ROS node ``gear_dyn_sweep`` (executable ``sweep_commander``); all read
+#: once at start (read-only: a run-time set would have no effect).
+COMMANDER = {name: replace(spec, read_only=True) for name, spec in _table(
     ParamSpec('target', 'str', '', 'Name of the sim_node to drive', default='gear_dyn_sim'),
     ParamSpec('gear_pair', 'str', '', 'Gear pair of that sim_node (to convert W to rpm)',
               default='nasa_12_36'),
@@ -296,7 +297,7 @@ COMMANDER = _table(
               'which sim_node counts as gone', default=10.0, low=0.1),
     ParamSpec('startup_timeout_s', 'float', 's', 'Wall seconds to wait for sim_node to '
               'appear', default=60.0, low=0.1),
-)
+).items()}
 
 
 #: Every parameter table, by the marker of its README block ``<!-- params:NAME -->``.
@@ -305,9 +306,17 @@ TABLES = {'physical': PHYSICAL, 'dimensionless': DIMENSIONLESS, 'geometry': GEOM
           'sweep_commander': COMMANDER}
 
 
-def markdown_table(table, columns=('name', 'kind', 'unit', 'allowed', 'default',
-                                   'description')):
-    """Render a spec table as a Markdown table (for the README)."""
+def markdown_table(table, columns=None):
+    """
+    Render a spec table as a Markdown table (for the README).
+
+    Node tables (any read-only row) get a column saying whether a row can be set at run
+    time (``ros2 param set``); the others do not.
+    """
+    if columns is None:
+        columns = ('name', 'kind', 'unit', 'allowed', 'default', 'description')
+        if any(s.read_only for s in table.values()):
+            columns = columns[:5] + ('run time', 'description')
     lines = ['| ' + ' | '.join(columns) + ' |', '|' + '---|' * len(columns)]
     for spec in table.values():
         cells = []
@@ -317,6 +326,8 @@ def markdown_table(table, columns=('name', 'kind', 'unit', 'allowed', 'default',
             elif col == 'default':
                 cells.append(f'gear-pair file `{spec.inherit}`' if spec.inherit else
                              'required' if spec.default is None else repr(spec.default))
+            elif col == 'run time':
+                cells.append('read-only' if spec.read_only else 'settable')
             else:
                 cells.append(str(getattr(spec, col)))
         lines.append('| ' + ' | '.join(c.replace('|', '\\|') for c in cells) + ' |')
