@@ -251,3 +251,115 @@ def test_cli_analyze_exit_codes_and_outputs(run_cli, tmp_path):
     assert (tmp_path / 'out' / 'at_up_W0.7000' / 'phase_portrait.png').exists()
     r = run_cli('analyze', tmp_path / 'missing.mcap', '--out', tmp_path / 'o2')
     assert r.returncode == 2 and 'cannot open' in r.stderr and 'Traceback' not in r.stderr
+
+
+# -- segmentation modes (gear-dyn analyze --mode; issue 10) ------------------------------
+
+def write_tick_ramp(path, startup_periods=40, ticks=100, tick_s=0.02, w0=0.5, w1=1.5,
+                    hold_periods=30, scales=None):
+    """
+    Write a bag like the main job's: a start-up plateau, a per-tick staircase ramp, a hold.
+
+    sim_node holds the rate-limited speed for each timer tick, so its ramp is a staircase
+    of runs of constant sample interval, ``tick_s`` long each (a few mesh periods); the
+    initial speed is held ``startup_periods`` before (while the driver comes up) and the
+    final one ``hold_periods`` after.  The mesh phase is continuous.
+    """
+    cfg = dict(CONFIG, scales=dict(scales or CONFIG['scales']))
+    w = BagWriter(path)
+    for key in ('dte', 'dte_rate', 'contact_state'):
+        w.add_topic(f'{NS}/{key}', 'std_msgs/msg/Float64MultiArray')
+    w.add_topic(f'{NS}/model_config', 'std_msgs/msg/String', 'reliable')
+    w.write(f'{NS}/model_config', {'data': json.dumps(cfg)}, 0)
+    runs = [(w0, startup_periods * SPM)]
+    for omega in np.linspace(w0, w1, ticks + 1)[1:]:
+        runs.append((omega, max(1, round(tick_s * omega * WN * SPM / (2 * math.pi)))))
+    runs.append((w1, hold_periods * SPM))
+    w_of = np.concatenate([np.full(n, omega) for omega, n in runs])
+    t = np.cumsum(2 * math.pi / (w_of * WN * SPM))
+    x = 2 * math.pi * np.arange(1, t.size + 1) / SPM
+    lam = 1.5 + 0.2 * np.cos(x)
+    values = {'dte': lam * B, 'dte_rate': -0.2 * w_of * np.sin(x) * B * WN,
+              'contact_state': np.ones(t.size)}
+    for a in range(0, t.size, 64):
+        for key, v in values.items():
+            w.write_raw(f'{NS}/{key}', sample_stream_cdr(t[a:a + 64], v[a:a + 64]),
+                        int(t[a] * 1e9))
+    w.close()
+    return path
+
+
+@pytest.mark.parametrize('startup', [40, 400])
+def test_auto_finds_the_main_jobs_staircase_ramp_after_a_start_up_plateau(tmp_path, startup):
+    """Start-up and final holds are plateaus, yet the bag is a ramp (also the longer one)."""
+    path = write_tick_ramp(tmp_path / 'r.mcap', startup_periods=startup)
+    window = WindowSettings(transient=15, record=10)
+    plateaus = analyze_bag_file(path, window=window, mode='plateaus')
+    assert plateaus.source == 'plateaus'
+    assert np.allclose(plateaus.groups['']['up'].omega, [0.5, 1.5], rtol=1e-9)
+    auto = analyze_bag_file(path, window=window)
+    assert auto.source == 'ramp' and auto.mode == 'auto' and auto.groups == {}
+    assert 'after the start-up plateau' in auto.reason and '2 plateaus' in auto.reason
+    assert auto.ramp['omega'].min() == pytest.approx(0.5) and auto.ramp['omega'].max() == (
+        pytest.approx(1.5))
+    assert auto.metadata()['segmentation'] == 'ramp'
+    assert auto.metadata()['segmentation_mode'] == 'auto'
+    forced = analyze_bag_file(path, window=window, mode='ramp')
+    assert forced.source == 'ramp' and forced.ramp.n_points == auto.ramp.n_points
+    # With the default windows no plateau is long enough: a ramp as well.
+    assert analyze_bag_file(path).source == 'ramp'
+    with pytest.raises(BagError, match='--mode steps: the bag has no usable step markers'):
+        analyze_bag_file(path, window=window, mode='steps')
+
+
+def test_auto_keeps_markers_and_plateaus_and_every_mode_can_be_forced(tmp_path):
+    steps = [(0.5, 'period1'), (0.9, 'period2'), (0.7, 'period1')]
+    marked = write_bag(tmp_path / 'm.mcap', steps)
+    plain = write_bag(tmp_path / 'p.mcap', steps, markers=False)
+    window = WindowSettings(transient=15, record=10)
+    auto = analyze_bag_file(marked, window=window)
+    assert auto.source == 'markers' and auto.reason == '3 step markers'
+    assert analyze_bag_file(marked, window=window, mode='steps').source == 'markers'
+    as_plateaus = analyze_bag_file(marked, window=window, mode='plateaus')
+    assert as_plateaus.source == 'plateaus'
+    assert '3 step markers ignored (--mode plateaus)' in as_plateaus.warnings
+    assert np.allclose(as_plateaus.groups['']['up'].omega, [0.5, 0.9], rtol=1e-9)
+    as_ramp = analyze_bag_file(marked, window=window, mode='ramp')
+    assert as_ramp.source == 'ramp' and as_ramp.ramp.n_points == 3 * 30
+    auto = analyze_bag_file(plain, window=window)
+    assert auto.source == 'plateaus' and 'plateaus of at least 15 + 10' in auto.reason
+    assert analyze_bag(read_sim_bag(plain), window=window, mode='ramp').source == 'ramp'
+    with pytest.raises(BagError, match='--mode steps: the bag has no usable step markers'):
+        analyze_bag_file(plain, window=window, mode='steps')
+    with pytest.raises(BagError, match='--mode plateaus: no plateau of constant speed at '
+                                       'least 1000 \\+ 200 mesh periods long'):
+        analyze_bag_file(plain, mode='plateaus')
+    with pytest.raises(ConfigError, match="--mode: invalid value 'stairs'"):
+        analyze_bag_file(plain, mode='stairs')
+
+
+def test_a_bag_of_one_physical_model_gets_the_si_columns_and_rpm(tmp_path):
+    from gear_dyn_ros.analysis.dataset import load_dataset
+    from gear_dyn_ros.bags.segments import save_analysis
+    scales = {'half_backlash': B, 'omega_n': WN, 'teeth_p': 12}
+    path = write_tick_ramp(tmp_path / 'r.mcap', scales=scales)
+    analysis = analyze_bag_file(path, window=WindowSettings(transient=15, record=10),
+                                mode='plateaus')
+    report = save_analysis(analysis, tmp_path / 'out', plots=False)
+    assert report['lines'][0].startswith('segmentation: plateaus (forced')
+    rows = (tmp_path / 'out' / 'summary.csv').read_text().splitlines()
+    header, first = rows[0].split(','), dict(zip(rows[0].split(','), rows[1].split(',')))
+    assert header[-5:] == ['rpm', 'mesh_frequency_hz', 'dte_min_um', 'dte_max_um',
+                           'dte_rms_um']
+    assert float(first['rpm']) == pytest.approx(0.5 * WN * 60 / (2 * math.pi * 12))
+    assert float(first['dte_max_um']) == pytest.approx(float(first['dte_max']) * B * 1e6,
+                                                       rel=1e-12)
+    assert float(first['dte_max']) == pytest.approx(1.7, rel=1e-6)
+    ds = load_dataset(tmp_path / 'out')
+    assert ds.rpm.values == pytest.approx([0.5 * WN * 60 / (2 * math.pi * 12),
+                                           1.5 * WN * 60 / (2 * math.pi * 12)])
+    # The synthetic CONFIG has no teeth_p: no SI columns filled, no rpm coordinate.
+    other = analyze_bag_file(write_tick_ramp(tmp_path / 's.mcap'), transient=15, record=10,
+                             mode='plateaus')
+    save_analysis(other, tmp_path / 'o2', plots=False)
+    assert 'rpm' not in load_dataset(tmp_path / 'o2').coords

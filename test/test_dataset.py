@@ -45,7 +45,9 @@ def test_physical_result_has_si_coordinates_and_equals_summary_csv(run_cli, tmp_
     assert ds.attrs['status_up'] == ds.attrs['status_down'] == 'complete'
     assert ds.dte_max_um.attrs['units'] == 'um'
     frame = ds.sel(direction='up')[['dte_max_um']].to_dataframe()
-    assert 'rpm' in frame.columns and len(frame) == 5 * ds.sizes['index']
+    assert 'rpm' in frame.columns and len(frame) == 5
+    points = ds.sel(direction='up')[['poincare_dte']].to_dataframe()
+    assert len(points) == 5 * ds.sizes['index']
 
 
 def test_dimensionless_result_one_direction(run_cli, tmp_path, literature_yaml):

@@ -26,6 +26,11 @@ LAYERS = {
 }
 
 
+#: What gear_dyn_ros/__init__.py (the lazy public API) may import: the libraries, not the
+#: applications or the ROS layer.
+TOP_LEVEL = {'core', 'engine', 'analysis'}
+
+
 def module_name(path):
     parts = list(path.relative_to(ROOT.parent).with_suffix('').parts)
     if parts[-1] == '__init__':
@@ -83,7 +88,8 @@ def test_imports_go_downhill(path):
         other = layer_of(target)
         if other is None or other == own or other == '__version__':
             continue
-        if own is None or other not in LAYERS[own]:
+        allowed = TOP_LEVEL if own is None else LAYERS[own]
+        if other not in allowed:
             bad.append(f'{path.relative_to(ROOT)}:{line} imports {target} ({own} -> {other})')
     assert not bad, 'uphill or sideways imports:\n' + '\n'.join(bad)
 

@@ -18,10 +18,11 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from gear_dyn_ros.app import study
 from gear_dyn_ros.analysis.sweep import omega_grid, STAT_COLUMNS, SweepResult
+from gear_dyn_ros.app import study
 from gear_dyn_ros.app.study import (check_backlash, check_damping, check_forward,
                                     check_reverse)
+from gear_dyn_ros.core.settings import split_settings
 
 ROOT = Path(__file__).resolve().parents[1]
 GRID = omega_grid(0.2, 2.4, 0.01)
@@ -340,7 +341,7 @@ def test_regime_verdicts_compare_the_recorded_period_with_the_papers(monkeypatch
     ours = {'I': 0, 'II': 2, 'III': 1, 'IV': 3}
     paths = []
 
-    def fake_sweep(model, omegas, direction, settings, spm, keep_solver):
+    def fake_sweep(model, omegas, direction, settings, keep_solver):
         paths.append((direction, np.asarray(omegas)))
         solver = SimpleNamespace(record=lambda n, samples: (None, None, SimpleNamespace()))
         return None, solver
@@ -351,7 +352,7 @@ def test_regime_verdicts_compare_the_recorded_period_with_the_papers(monkeypatch
 
     monkeypatch.setattr(study, 'run_sweep', fake_sweep)
     monkeypatch.setattr(study.res, 'save_single_run', fake_save)
-    findings = study.regimes(None, {'record': 40}, 32, tmp_path)
+    findings = study.regimes(None, split_settings({'record': 40}), tmp_path)
     assert [f.verdict for f in findings] == ['agree', 'agree', 'disagree', 'disagree']
     assert [f.ours for f in findings] == [
         f'period {p}; DTE -1.250 .. 2.500, separation 25%.'

@@ -213,3 +213,111 @@ def test_not_a_result_file(tmp_path):
     (tmp_path / 'result.json').write_text('{"format": "other"}')
     with pytest.raises(ConfigError, match='not a gear_dyn_ros sweep result'):
         load_result(tmp_path)
+
+
+# -- end states: where gear-dyn simulate --from continues a branch (issue 10) -------------
+
+NASA_GRID = (0.96, 1.08, 0.02)  # up and down differ at 0.96 and 0.98 (softening resonance)
+
+
+@pytest.fixture(scope='module')
+def nasa_sweep(tmp_path_factory):
+    """Sweep the NASA preset up and down across the softening resonance and save it."""
+    cfg = load_config('nasa_12_36')
+    model, scales = dimensionless_model(cfg)
+    settings = split_settings(FAST)
+    res = sweep(model, omega_grid(*NASA_GRID), settings=settings, workers=1)
+    out = tmp_path_factory.mktemp('nasa')
+    save_result(out, res, {'config': cfg, 'model': model.as_dict(), 'scales': scales.as_dict(),
+                           'solver': dict(FAST), 'samples_per_mesh': 32,
+                           'omega': list(NASA_GRID)})
+    return out, res, model, scales
+
+
+def test_the_end_states_let_a_new_solver_repeat_every_frequency_of_both_sweeps(nasa_sweep):
+    from gear_dyn_ros.analysis.restart import start_solver, start_state
+    out, res, model, _ = nasa_sweep
+    up, down = res['up'], res['down']
+    assert up.end_state.shape == (up.omega.size, 5)
+    i = list(up.omega).index(0.98)
+    j = list(down.omega).index(0.98)
+    assert abs(up.stats['dte_max'][i] - down.stats['dte_max'][j]) > 0.1  # two branches
+    for d, r in res.items():
+        for k, w in enumerate(r.omega):
+            start = start_state(out, d, float(w))
+            assert start.omega == w and start.direction == d
+            assert (start.state is None) == (k == 0)
+            if k:
+                assert start.previous == r.omega[k - 1]
+                assert np.array_equal(start.state, r.end_state[k - 1])
+            solver = start_solver(model, w, start.settings, start)
+            solver.skip(start.settings[2].transient)
+            points, _, _ = solver.record(start.settings[2].record)
+            np.testing.assert_allclose(points, r.poincare[k], rtol=0, atol=1e-12)
+
+
+def test_start_state_takes_the_nearest_grid_point_and_refuses_one_too_far(nasa_sweep):
+    from gear_dyn_ros.analysis.restart import start_state
+    out, res, _, _ = nasa_sweep
+    start = start_state(out, 'down', 0.989)  # the grid is 0.96, 0.98, 1.0, ...: nearest 0.98
+    assert start.omega == 0.98 and start.previous == 1.0 and start.asked == 0.989
+    assert 'not on the grid' in start.describe() and 'end of W = 1' in start.describe()
+    assert start_state(out, 'up', 0.989).previous == 0.96
+    with pytest.raises(ConfigError, match='more than half a step away'):
+        start_state(out, 'up', 1.1)
+    with pytest.raises(ConfigError, match="direction: invalid value 'left'"):
+        start_state(out, 'left', 1.0)
+
+
+def test_a_result_without_end_states_loads_and_names_what_is_missing(nasa_sweep, tmp_path):
+    import shutil
+    from gear_dyn_ros.analysis.restart import start_state
+    out, res, _, _ = nasa_sweep
+    old = tmp_path / 'old'
+    shutil.copytree(out, old)
+    with np.load(old / 'result.npz') as data:
+        arrays = {k: data[k] for k in data.files if not k.endswith('_end_state')}
+    np.savez_compressed(old / 'result.npz', **arrays)
+    back, _ = load_result(old)
+    assert back['up'].end_state is None
+    assert np.array_equal(back['down'].poincare, res['down'].poincare)
+    with pytest.raises(ConfigError, match='has no down_end_state array'):
+        start_state(old, 'down', 1.0)
+
+
+def test_summary_csv_gets_si_columns_at_the_end_when_physical(nasa_sweep, tmp_path):
+    from gear_dyn_ros.analysis.results import SI_COLUMNS
+    out, res, _, scales = nasa_sweep
+    with open(out / 'summary.csv') as fh:
+        header = next(csv.reader(fh))
+        fh.seek(0)
+        rows = list(csv.DictReader(fh))
+    assert header == ['direction', 'omega', 'dte_min', 'dte_max', 'dte_mean', 'dte_rms',
+                      'dte_std', 'frac_drive', 'frac_separation', 'frac_backside',
+                      'switches', 'period', *SI_COLUMNS]
+    for row in rows:
+        rpm = scales.pinion_rpm(float(row['omega']))
+        assert float(row['rpm']) == pytest.approx(rpm, rel=1e-12)
+        assert float(row['mesh_frequency_hz']) == pytest.approx(
+            scales.mesh_frequency_hz(rpm), rel=1e-12)
+        for c in ('dte_min', 'dte_max', 'dte_rms'):
+            assert float(row[f'{c}_um']) == pytest.approx(
+                float(row[c]) * scales.half_backlash * 1e6, rel=1e-12)
+    # A dimensionless result: the columns it always had, no SI ones.
+    save_result(tmp_path, res, {'model': 'x', 'scales': None})
+    with open(tmp_path / 'summary.csv') as fh:
+        assert next(csv.reader(fh)) == header[:-len(SI_COLUMNS)]
+
+
+def test_progress_bar_is_tqdm_with_eta_and_silent_when_disabled(capsys):
+    from gear_dyn_ros.analysis.sweep import Progress
+    quiet = Progress(3, False)
+    quiet.add(3)
+    quiet.close()
+    assert capsys.readouterr().err == ''
+    bar = Progress(4, True)
+    for _ in range(4):
+        bar.add(1)
+    bar.close()
+    err = capsys.readouterr().err
+    assert '4/4' in err and 'frequenc' in err and '<' in err  # elapsed<remaining (ETA)

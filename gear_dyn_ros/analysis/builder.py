@@ -29,6 +29,10 @@ from .summary import frequency_row, SUMMARY_STATS
 
 #: The per-frequency statistics of a sweep: the summary columns and the response period.
 STAT_COLUMNS = SUMMARY_STATS + ('period',)
+#: Columns of a sweep's end states (``SweepResult.end_state``): lambda bar and its rate,
+#: the sample index in the mesh period (0: the Poincare phase), the contact branch label
+#: (+1, 0, -1) and tau, at the end of each frequency's recorded window.
+END_STATE_COLUMNS = ('dte', 'dte_rate', 'phase_index', 'contact', 'tau')
 
 
 @dataclass
@@ -38,7 +42,11 @@ class SweepResult:
 
     ``poincare`` is (n_omega, record, 2) of (lambda bar, lambda bar'); ``stats`` maps each
     of :data:`STAT_COLUMNS` to an (n_omega,) array.  ``status`` is 'complete' or 'partial'
-    (with ``message`` saying why; the frequencies done are kept).
+    (with ``message`` saying why; the frequencies done are kept).  ``end_state`` is
+    (n_omega, 5) of :data:`END_STATE_COLUMNS`: where the integration stood at the end of
+    each frequency's recorded window, which is where the next frequency's transient
+    started (what ``gear-dyn simulate --from`` continues from); None where the result has
+    no states (a recorded bag).
     """
 
     direction: str
@@ -49,6 +57,7 @@ class SweepResult:
     message: str = ''
     elapsed_s: float = 0.0
     label: str = ''
+    end_state: np.ndarray = None
 
     def __len__(self):
         return self.omega.size
@@ -101,12 +110,14 @@ class SweepBuilder:
         return len(self.entries)
 
     def add_window(self, omega, dte, dte_rate, contact, samples_per_mesh, finite=True,
-                   key=None):
+                   key=None, end_state=None):
         """
         Reduce one frequency's window and keep it; returns ``(row, points)``.
 
         With ``finite`` a non-finite statistic or Poincare point raises FloatingPointError
-        naming them, and nothing is kept (see the module docstring).
+        naming them, and nothing is kept (see the module docstring).  ``end_state``: the
+        integration's state at the end of the window (:data:`END_STATE_COLUMNS`), kept
+        when every window of the direction has one.
         """
         row, points = reduce_window(dte, dte_rate, contact, omega, samples_per_mesh,
                                     self.period_max, self.period_tol)
@@ -116,7 +127,8 @@ class SweepBuilder:
                 raise FloatingPointError(f'non-finite {", ".join(bad)} (the response '
                                          'overflows float range)')
         self.entries.append((len(self.entries) if key is None else key, float(omega), row,
-                             points))
+                             points, None if end_state is None else np.asarray(
+                                 end_state, dtype=float)))
         return row, points
 
     def stop(self, omega, reason):
@@ -130,10 +142,14 @@ class SweepBuilder:
         width = min(len(e[3]) for e in entries) if entries else self.record
         poincare = np.full((n, width, 2), np.nan)
         stats = {c: np.full(n, np.nan) for c in STAT_COLUMNS}
-        for i, (_, _, row, points) in enumerate(entries):
+        for i, (_, _, row, points, _) in enumerate(entries):
             poincare[i] = points[:width]
             for c in STAT_COLUMNS:
                 stats[c][i] = row[c]
         omega = np.array([e[1] for e in entries], dtype=float)
+        end = None
+        if entries and all(e[4] is not None for e in entries):
+            end = np.array([e[4] for e in entries], dtype=float).reshape(
+                n, len(END_STATE_COLUMNS))
         return SweepResult(self.direction, omega, poincare, stats, self.status, self.message,
-                           elapsed_s, self.label)
+                           elapsed_s, self.label, end)

@@ -2,7 +2,19 @@
 Plots of sweeps and single-frequency runs; every function draws on a given matplotlib ``ax``.
 
 This is the only analysis module that imports matplotlib (the Agg backend: files, no
-screen).  Colours follow the paper's Fig. 22: up sweep red, down sweep black.
+screen), and only the plotting commands import it.  Every figure is written twice, PNG
+and SVG with the same basename (the SVG keeps its text as text: searchable, editable).
+
+How the sweep plots read like the paper's (Figs. 22-23):
+
+- up sweep red dots, down sweep black: the down sweep as open rings drawn under the up
+  sweep's filled dots, so where both directions land on the same response each point
+  shows as a red dot inside a black ring, and neither hides the other;
+- the y range fits the data; the contact limits lambda bar = +1 (below it the teeth
+  separate) and -1 (below it backside contact) are drawn and labelled where they fall in
+  the range, and named in a note at the edge they lie beyond otherwise;
+- frequency plots of a physical result carry the pinion speed (rpm) as a secondary x axis
+  on top (from the result's scales).
 """
 
 import errno
@@ -17,42 +29,157 @@ import numpy as np  # noqa: E402
 
 COLOURS = {'up': 'tab:red', 'down': 'black'}
 LABELS = {'up': 'sweep up', 'down': 'sweep down'}
+#: Marker styles: the down sweep's rings are larger than the up sweep's dots, under them.
+MARKERS = {'up': {'marker': 'o', 'markerfacecolor': 'tab:red', 'markeredgewidth': 0.0,
+                  'zorder': 3},
+           'down': {'marker': 'o', 'markerfacecolor': 'none', 'markeredgewidth': 0.5,
+                    'zorder': 2}}
 DTE_LABEL = r'$\bar\lambda$ (DTE / b)'
+W_LABEL = r'$W = \omega_m / \omega_n$'
+RPM_LABEL = 'pinion speed (rpm)'
+#: The contact limits of lambda bar, and what lies beyond each (below / to the left).
+LIMITS = ((1.0, 'separation'), (-1.0, 'backside contact'))
+#: Figure formats written for every plot (same basename).
+FORMATS = ('png', 'svg')
 
 
-def bifurcation(ax, results, marker_size=0.6):
-    """Bifurcation diagram of the Poincare maps: every recorded point against W."""
-    for d in ('up', 'down'):
+def _finite_range(*arrays):
+    """Return (min, max) of the finite values of ``arrays``, or None when there are none."""
+    lo, hi = np.inf, -np.inf
+    for a in arrays:
+        a = np.asarray(a, dtype=float)
+        a = a[np.isfinite(a)]
+        if a.size:
+            lo, hi = min(lo, float(a.min())), max(hi, float(a.max()))
+    return (lo, hi) if lo <= hi else None
+
+
+def contact_limits(ax, *arrays, axis='y', pad=0.05):
+    """
+    Fit the ``axis`` range to the data of ``arrays`` and draw the +-1 contact limits.
+
+    A limit inside the range is a dashed line with its label; one outside is named in a
+    small note at the edge it lies beyond (so the reader knows where it is).  Returns the
+    range set (None without finite data: matplotlib's own range is kept).
+    """
+    span = _finite_range(*arrays)
+    if span is None:
+        return None
+    lo, hi = span
+    margin = pad * (hi - lo) if hi > lo else max(abs(hi), 1.0) * pad
+    lo, hi = lo - margin, hi + margin
+    (ax.set_ylim if axis == 'y' else ax.set_xlim)(lo, hi)
+    side = 'below' if axis == 'y' else 'to the left'
+    beyond = {'high': [], 'low': []}
+    for value, name in LIMITS:
+        text = rf'$\bar\lambda$ = {value:g}: {name} {side}'
+        if not lo <= value <= hi:
+            beyond['high' if value > hi else 'low'].append(text)
+        elif axis == 'y':
+            ax.axhline(value, color='0.45', lw=0.7, ls='--', zorder=1)
+            ax.annotate(text, (0.005, value), xycoords=('axes fraction', 'data'),
+                        xytext=(0, 2), textcoords='offset points', fontsize='x-small',
+                        color='0.3', va='bottom', ha='left')
+        else:
+            ax.axvline(value, color='0.45', lw=0.7, ls='--', zorder=1)
+            ax.annotate(text, (value, 0.995), xycoords=('data', 'axes fraction'),
+                        xytext=(2, 0), textcoords='offset points', fontsize='x-small',
+                        color='0.3', va='top', ha='left', rotation=90)
+    arrows = {('y', 'high'): '\u2191', ('y', 'low'): '\u2193', ('x', 'high'): '\u2192',
+              ('x', 'low'): '\u2190'}
+    for where, notes in beyond.items():
+        if notes:
+            x = 0.99 if axis == 'x' and where == 'high' else 0.005
+            y = 0.99 if axis == 'y' and where == 'high' else 0.01
+            ax.text(x, y, f"{arrows[axis, where]} off the range: {'; '.join(notes)}",
+                    transform=ax.transAxes, fontsize='x-small', color='0.3',
+                    va='top' if y > 0.5 else 'bottom', ha='right' if x > 0.5 else 'left')
+    return lo, hi
+
+
+def rpm_axis(ax, scales):
+    """
+    Add the pinion speed (rpm) as a secondary x axis on top of a W axis.
+
+    ``scales`` is a result's scales dict (None or a dimensionless case: nothing drawn);
+    rpm = W omega_n 60 / (2 pi z_p).  Returns the secondary axis or None.
+    """
+    if not scales:
+        return None
+    k = float(scales['omega_n']) * 60.0 / (2.0 * np.pi * float(scales['teeth_p']))
+    top = ax.secondary_xaxis('top', functions=(lambda w: w * k, lambda rpm: rpm / k))
+    top.set_xlabel(RPM_LABEL, fontsize='small')
+    top.tick_params(labelsize='small')
+    return top
+
+
+def _directions(results):
+    """Yield (direction, result) to draw: down first (under), then up (on top)."""
+    for d in ('down', 'up'):
         r = results.get(d)
-        if r is None or r.omega.size == 0:
-            continue
+        if r is not None and r.omega.size:
+            yield d, r
+
+
+def bifurcation(ax, results, marker_size=1.6, scales=None):
+    """
+    Bifurcation diagram of the Poincare maps: every recorded point against W.
+
+    Down sweep: black rings; up sweep: red dots on top of them (see the module doc).
+    """
+    shown = []
+    for d, r in _directions(results):
         n = r.poincare.shape[1]
+        size = marker_size * (2.2 if d == 'down' else 1.0)
         ax.plot(np.repeat(r.omega, n), r.poincare[:, :, 0].ravel(), linestyle='none',
-                marker='.', markersize=marker_size, color=COLOURS[d], label=LABELS[d],
-                alpha=0.8 if d == 'up' else 0.6, rasterized=True)
-    ax.set_xlabel(r'$W = \omega_m / \omega_n$')
+                markersize=size, color=COLOURS[d], markeredgecolor=COLOURS[d],
+                label=LABELS[d], rasterized=True, **MARKERS[d])
+        shown.append(r.poincare[:, :, 0])
+    ax.set_xlabel(W_LABEL)
     ax.set_ylabel(DTE_LABEL + ' at the Poincare phase')
-    ax.axhline(1.0, color='0.6', lw=0.6, ls='--')
-    ax.axhline(-1.0, color='0.6', lw=0.6, ls='--')
-    ax.legend(loc='upper right', markerscale=12)
+    contact_limits(ax, *shown)
+    rpm_axis(ax, scales)
+    if shown:
+        _legend(ax, markersize=5)
     ax.set_title('Bifurcation diagram of Poincare maps')
 
 
-def amplitude_frequency(ax, results):
-    """Max, min and RMS of lambda bar against W for each sweep direction."""
-    for d in ('up', 'down'):
-        r = results.get(d)
-        if r is None or r.omega.size == 0:
-            continue
-        style = {'color': COLOURS[d], 'lw': 0.9}
+def _legend(ax, markersize=None):
+    """Legend with up before down (the paper's order); ``markersize`` of its markers."""
+    handles, labels = ax.get_legend_handles_labels()
+    order = sorted(range(len(labels)), key=lambda i: (not labels[i].startswith(LABELS['up']),
+                                                      i))
+    legend = ax.legend([handles[i] for i in order], [labels[i] for i in order],
+                       loc='upper right', fontsize='small')
+    if markersize:
+        for handle in legend.legend_handles:
+            handle.set_markersize(markersize)
+
+
+def amplitude_frequency(ax, results, scales=None):
+    """
+    Max, min and RMS of lambda bar against W for each sweep direction.
+
+    Max and min as markers joined by thin lines (down: black rings and dashes, under; up:
+    red dots and solid lines, on top), RMS as lines (down dash-dot, up dotted).
+    """
+    shown = []
+    for d, r in _directions(results):
+        down = d == 'down'
+        style = dict(MARKERS[d], color=COLOURS[d], markeredgecolor=COLOURS[d], lw=0.7,
+                     ls='--' if down else '-', markersize=3.2 if down else 2.0)
         ax.plot(r.omega, r.stats['dte_max'], label=f'{LABELS[d]}: max, min', **style)
         ax.plot(r.omega, r.stats['dte_min'], **style)
-        ax.plot(r.omega, r.stats['dte_rms'], ls=':', label=f'{LABELS[d]}: RMS', **style)
-    ax.axhline(1.0, color='0.6', lw=0.6, ls='--')
-    ax.axhline(-1.0, color='0.6', lw=0.6, ls='--')
-    ax.set_xlabel(r'$W = \omega_m / \omega_n$')
+        ax.plot(r.omega, r.stats['dte_rms'], color=COLOURS[d], lw=0.9,
+                ls='-.' if down else ':', zorder=MARKERS[d]['zorder'],
+                label=f'{LABELS[d]}: RMS')
+        shown += [r.stats['dte_max'], r.stats['dte_min'], r.stats['dte_rms']]
+    ax.set_xlabel(W_LABEL)
     ax.set_ylabel(DTE_LABEL)
-    ax.legend(loc='upper right', fontsize='small')
+    contact_limits(ax, *shown)
+    rpm_axis(ax, scales)
+    if shown:
+        _legend(ax)
     ax.set_title('Amplitude-frequency diagram')
 
 
@@ -68,8 +195,11 @@ def time_history(ax, samples, periods=None):
                             label='separation' if state == 0 else 'backside contact')
     ax.set_xlabel('time (mesh periods)')
     ax.set_ylabel(DTE_LABEL)
-    if periods:
+    shown = np.ones(t.size, dtype=bool)
+    if periods and t.size:
         ax.set_xlim(max(0.0, t[-1] - periods), t[-1])
+        shown = t >= t[-1] - periods
+    contact_limits(ax, samples.dte[shown])
     if (samples.contact != 1).any():
         ax.legend(loc='upper right', fontsize='small')
     ax.set_title(f'Time history, W = {samples.omega:.4g}')
@@ -84,6 +214,7 @@ def phase_portrait(ax, samples, poincare=None):
         ax.legend(loc='upper right', fontsize='small')
     ax.set_xlabel(DTE_LABEL)
     ax.set_ylabel(r"$\bar\lambda'$")
+    contact_limits(ax, samples.dte, axis='x')
     ax.set_title('Phase portrait')
 
 
@@ -105,55 +236,72 @@ def spectrum(ax, order, amplitude):
     ax.set_title('Spectrum')
 
 
+def _paths(path):
+    """Return the files of one plot: PNG and SVG beside it for a .png path (or no suffix)."""
+    path = Path(path)
+    if path.suffix.lower() not in ('', '.png'):
+        return [path]
+    return [path.with_suffix(f'.{fmt}') for fmt in FORMATS]
+
+
 def _render(path, make, files=None):
     """
-    Write the figure ``make()`` returns to ``path`` atomically, then close it.
+    Write the figure ``make()`` returns to ``path`` (and its SVG twin), then close it.
 
-    PNG unless the suffix names another format.  With ``files`` (a dict) an error is
-    recorded there instead of raised (see :func:`gear_dyn_ros.analysis.results.write_file`);
-    an error while drawing (e.g. data too extreme for matplotlib) counts as a failed file,
-    like a write error.
+    A ``.png`` path (or one without suffix) gives PNG and SVG with the same basename;
+    another suffix gives just that format.  Each file is written atomically.  With
+    ``files`` (a dict) an error is recorded there instead of raised (see
+    :func:`gear_dyn_ros.analysis.results.write_file`); an error while drawing (e.g. data
+    too extreme for matplotlib) counts as a failed file, like a write error.  Returns the
+    paths.
     """
     from .results import OutputError, write_file
 
-    path = Path(path)
+    paths = _paths(path)
     figs = []
 
-    def write(fh):
-        try:
-            fig = make()
-            figs.append(fig)
-            fig.tight_layout()
-            fig.savefig(fh, dpi=130, format=path.suffix[1:] or 'png')
-        except OSError:
-            raise
-        except Exception as exc:  # matplotlib raises many types on unplottable data
-            what = ' '.join(str(exc).split())[:200]
-            raise OutputError(errno.EINVAL, f'cannot draw ({type(exc).__name__}: {what})',
-                              path) from None
+    def cannot_draw(exc, where):
+        what = ' '.join(str(exc).split())[:200]
+        return OutputError(errno.EINVAL, f'cannot draw ({type(exc).__name__}: {what})', where)
+
+    def writer(where):
+        def write(fh):
+            try:
+                if not figs:
+                    figs.append(make())
+                figs[0].savefig(fh, dpi=130, format=where.suffix[1:] or 'png')
+            except OSError:
+                raise
+            except Exception as exc:  # matplotlib raises many types on unplottable data
+                raise cannot_draw(exc, where) from None
+        return write
     try:
-        with warnings.catch_warnings():
+        with warnings.catch_warnings(), matplotlib.rc_context({'svg.fonttype': 'none'}):
             warnings.simplefilter('ignore', RuntimeWarning)
-            write_file(path, write, True, files)
+            for where in paths:
+                write_file(where, writer(where), True, files)
     finally:
         for fig in figs:
             plt.close(fig)
-    return path
+    return paths
+
+
+def _figure(draw, size, title=''):
+    """Return a new figure of ``size`` (constrained layout) with ``draw(ax)`` drawn."""
+    fig, ax = plt.subplots(figsize=size, layout='constrained')
+    try:
+        draw(ax)
+        if title:
+            fig.suptitle(_title(title), fontsize='small')
+    except BaseException:
+        plt.close(fig)
+        raise
+    return fig
 
 
 def _plot(path, draw, size, files=None, title=''):
     """Draw ``draw(ax)`` on a new figure of ``size`` and write it (see :func:`_render`)."""
-    def make():
-        fig, ax = plt.subplots(figsize=size)
-        try:
-            draw(ax)
-            if title:
-                fig.suptitle(_title(title), fontsize='small')
-        except BaseException:
-            plt.close(fig)
-            raise
-        return fig
-    return _render(path, make, files)
+    return _render(path, lambda: _figure(draw, size, title), files)
 
 
 def _title(text, limit=200):
@@ -163,38 +311,60 @@ def _title(text, limit=200):
     return text.replace('$', r'\$')
 
 
-def save_sweep_plots(results, out_dir, title='', files=None):
-    """Write ``bifurcation.png`` and ``amplitude_frequency.png``; returns their paths."""
+#: The sweep plots: file basename and drawing function.
+SWEEP_PLOTS = {'bifurcation': bifurcation, 'amplitude_frequency': amplitude_frequency}
+
+
+def sweep_figure(kind, results, title='', scales=None, size=(9, 5)):
+    """
+    Return the matplotlib Figure of one sweep plot (``kind``: a key of :data:`SWEEP_PLOTS`).
+
+    ``results`` maps direction to SweepResult; ``scales`` (a physical result's) adds the
+    rpm axis.  The caller closes the figure (``plt.close(fig)``).
+    """
+    draw = SWEEP_PLOTS[kind]
+    return _figure(lambda ax: draw(ax, results, scales=scales), size, title)
+
+
+def save_sweep_plots(results, out_dir, title='', files=None, scales=None):
+    """
+    Write ``bifurcation`` and ``amplitude_frequency`` as PNG and SVG; returns their paths.
+
+    ``scales``: the result's physical scales (None: no rpm axis).
+    """
     out = Path(out_dir)
-    return [_plot(out / f'{name}.png', lambda ax, draw=draw: draw(ax, results), (9, 5),
-                  files, title)
-            for name, draw in (('bifurcation', bifurcation),
-                               ('amplitude_frequency', amplitude_frequency))]
+    paths = []
+    for name in SWEEP_PLOTS:
+        paths += _render(out / f'{name}.png', lambda name=name: sweep_figure(
+            name, results, title, scales), files)
+    return paths
 
 
 def save_simulation_plots(samples, poincare, order, amplitude, out_dir, periods=20,
                           files=None):
-    """Write time history, phase portrait, Poincare map and spectrum PNGs."""
+    """Write time history, phase portrait, Poincare map and spectrum (PNG and SVG)."""
     out = Path(out_dir)
-    return [_plot(out / f'{name}.png', draw, (7, 4.5), files) for name, draw in (
-        ('time_history', lambda ax: time_history(ax, samples, periods)),
-        ('phase_portrait', lambda ax: phase_portrait(ax, samples, poincare)),
-        ('poincare_map', lambda ax: poincare_map(ax, poincare, samples.omega)),
-        ('spectrum', lambda ax: spectrum(ax, order, amplitude)))]
+    paths = []
+    for name, draw in (('time_history', lambda ax: time_history(ax, samples, periods)),
+                       ('phase_portrait', lambda ax: phase_portrait(ax, samples, poincare)),
+                       ('poincare_map', lambda ax: poincare_map(ax, poincare, samples.omega)),
+                       ('spectrum', lambda ax: spectrum(ax, order, amplitude))):
+        paths += _plot(out / f'{name}.png', draw, (7, 4.5), files)
+    return paths
 
 
-def ramp_bifurcation(ax, ramp):
+def ramp_bifurcation(ax, ramp, scales=None):
     """Poincare points of a speed ramp against the instantaneous W."""
     ax.plot(ramp['omega'], ramp['dte'], linestyle='none', marker='.', markersize=1.0,
             color='black', rasterized=True)
-    ax.axhline(1.0, color='0.6', lw=0.6, ls='--')
-    ax.axhline(-1.0, color='0.6', lw=0.6, ls='--')
     ax.set_xlabel(r'instantaneous $W = \omega_m / \omega_n$')
     ax.set_ylabel(DTE_LABEL + ' at one mesh phase')
+    contact_limits(ax, ramp['dte'])
+    rpm_axis(ax, scales)
     ax.set_title('Poincare points along the ramp')
 
 
-def order_map(ax, ramp, max_order=8.0):
+def order_map(ax, ramp, max_order=8.0, scales=None):
     """Amplitude of lambda bar by mesh order (y) along the ramp (x), log colour scale."""
     amp = ramp['amplitude']
     if amp.size == 0:
@@ -205,17 +375,20 @@ def order_map(ax, ramp, max_order=8.0):
                          np.log10(np.maximum(amp[:, keep].T, 1e-12)), shading='nearest',
                          cmap='viridis')
     ax.figure.colorbar(mesh, ax=ax, label='log10 amplitude of ' + DTE_LABEL)
-    ax.set_xlabel(r'$W = \omega_m / \omega_n$')
+    ax.set_xlabel(W_LABEL)
     ax.set_ylabel('order (x mesh frequency)')
+    rpm_axis(ax, scales)
     ax.set_title('Order map of the DTE')
 
 
-def save_ramp_plots(ramp, out_dir, files=None):
-    """Write ``ramp_bifurcation.png`` and ``order_map.png``; returns their paths."""
+def save_ramp_plots(ramp, out_dir, files=None, scales=None):
+    """Write ``ramp_bifurcation`` and ``order_map`` (PNG and SVG); returns their paths."""
     out = Path(out_dir)
-    return [_plot(out / f'{name}.png', lambda ax, draw=draw: draw(ax, ramp), (9, 5), files)
-            for name, draw in (('ramp_bifurcation', ramp_bifurcation),
-                               ('order_map', order_map))]
+    paths = []
+    for name, draw in (('ramp_bifurcation', ramp_bifurcation), ('order_map', order_map)):
+        paths += _plot(out / f'{name}.png', lambda ax, draw=draw: draw(ax, ramp, scales=scales),
+                       (9, 5), files)
+    return paths
 
 
 def amplitude_overlay(ax, studies, scale=None, direction='down'):
@@ -252,8 +425,8 @@ def bifurcation_overlay(ax, studies, direction='down'):
 
 
 def save_figure(draw, path, size=(9, 5)):
-    """Draw with ``draw(ax)`` into a new figure and write it to ``path``."""
-    return _plot(path, draw, size)
+    """Draw with ``draw(ax)`` into a new figure and write it to ``path`` (and its SVG)."""
+    return _plot(path, draw, size)[0]
 
 
 def fit_plot(ax, phase, values, fit, ylabel, title, sample_label='table'):

@@ -5,6 +5,9 @@ A sweep is stored as ``result.npz`` (arrays) beside ``result.json`` (metadata: t
 configuration, the dimensionless model, solver settings, versions, command line, status),
 plus the CSV tables ``summary.csv``, ``poincare.csv``, ``events.csv`` and ``jumps.csv``.
 :func:`load_result` reads the pair back so plots can be redrawn without re-simulating.
+A sweep's arrays include each direction's end states (``<direction>_end_state``, where
+``gear-dyn simulate --from`` continues a branch); files written before them still load.
+A physical result's summary.csv ends with the SI columns (:data:`SI_COLUMNS`).
 
 Every file is written atomically (a temporary file in the same folder, fsync, rename), so a
 file is either the new one, whole, or absent; ``result.json`` is written last and lists
@@ -27,12 +30,16 @@ import sys
 
 import numpy as np
 
-from .builder import non_finite, reduce_window, STAT_COLUMNS, SweepResult
+from .builder import END_STATE_COLUMNS, non_finite, reduce_window, STAT_COLUMNS, SweepResult
 from .contact import EVENT_COLUMNS, event_rows, JUMP_COLUMNS, jump_rows
 from ..core.errors import ConfigError, OutputError
 
 FORMAT = 'gear_dyn_ros.sweep/1'
 SUMMARY_COLUMNS = ('direction', 'omega') + STAT_COLUMNS
+#: The SI columns summary.csv has after :data:`SUMMARY_COLUMNS` when the result has
+#: physical scales (a physical gear pair; a dimensionless case has none, and its
+#: summary.csv only the columns it always had).  DTE = lambda bar x b (b: half backlash).
+SI_COLUMNS = ('rpm', 'mesh_frequency_hz', 'dte_min_um', 'dte_max_um', 'dte_rms_um')
 POINCARE_COLUMNS = ('direction', 'omega', 'index', 'dte', 'dte_rate')
 #: Largest result.json that :func:`load_result` reads.
 MAX_RESULT_JSON_BYTES = 64 * 1024 * 1024
@@ -177,14 +184,59 @@ def write_json(path, data, files=None):
     return write_file(path, lambda fh: fh.write(text), files=files)
 
 
-def summary_rows(results):
-    """One dict per direction and frequency with the :data:`SUMMARY_COLUMNS`."""
+def physical_scales(metadata):
+    """
+    Return a result's scales dict when it has usable physical ones, else None.
+
+    Usable: ``omega_n``, ``teeth_p`` and ``half_backlash`` finite and > 0 (what the SI
+    columns, the rpm axis of the plots and the xarray coordinates need).
+    """
+    scales = metadata.get('scales') if isinstance(metadata, dict) else None
+    if not isinstance(scales, dict):
+        return None
+    for k in ('omega_n', 'teeth_p', 'half_backlash'):
+        v = scales.get(k)
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (
+                math.isfinite(v) and v > 0):
+            return None
+    return scales
+
+
+def pinion_rpm(omega, scales):
+    """Pinion speed (rpm) of frequency ratio(s) W (as :meth:`core.model.Scales.pinion_rpm`)."""
+    return np.asarray(omega, dtype=float) * scales['omega_n'] * 60.0 / (
+        2.0 * np.pi * scales['teeth_p'])
+
+
+def si_values(omega, stats, scales):
+    """
+    Return the :data:`SI_COLUMNS` of one frequency (``scales``: :func:`physical_scales`).
+
+    ``stats`` maps the statistics to their values at this frequency.
+    """
+    rpm = float(pinion_rpm(omega, scales))
+    um = float(scales['half_backlash']) * 1e6
+    return {'rpm': rpm, 'mesh_frequency_hz': scales['teeth_p'] * rpm / 60.0,
+            'dte_min_um': stats['dte_min'] * um, 'dte_max_um': stats['dte_max'] * um,
+            'dte_rms_um': stats['dte_rms'] * um}
+
+
+def summary_columns(scales=None):
+    """Return the columns of summary.csv: with physical ``scales`` the SI ones too."""
+    return SUMMARY_COLUMNS + (SI_COLUMNS if scales else ())
+
+
+def summary_rows(results, scales=None):
+    """One dict per direction and frequency with the :func:`summary_columns`."""
     for r in results.values():
         for i, w in enumerate(r.omega):
             row = {'direction': r.direction, 'omega': w}
             for c in STAT_COLUMNS:
                 v = r.stats[c][i]
                 row[c] = _int_or_blank(v) if c in ('period', 'switches') else v
+            if scales:
+                row.update(si_values(w, {c: float(r.stats[c][i]) for c in STAT_COLUMNS},
+                                     scales))
             yield row
 
 
@@ -214,8 +266,9 @@ def save_result(out_dir, results, metadata, plots=False, title=''):
     Write the result pair and the CSV tables (and the plots) into ``out_dir``.
 
     ``results`` maps direction to :class:`SweepResult`; ``metadata`` is a JSON-able dict
-    (configuration, model, settings...) stored with versions and a timestamp.  With
-    ``plots`` the sweep plots are drawn too (``title`` on top).  Every file is written
+    (configuration, model, settings...) stored with versions and a timestamp; its
+    ``scales`` (physical results) fill the SI columns of summary.csv and the rpm axis of the
+    plots.  With ``plots`` the sweep plots are drawn too (``title`` on top).  Every file is written
     atomically; ``result.json`` comes last and records each file's status and the overall
     ``status``.  Returns the path of ``result.json``; raises :class:`OutputError` naming
     the first file that could not be written (after writing all the others it can).
@@ -229,15 +282,19 @@ def save_result(out_dir, results, metadata, plots=False, title=''):
         arrays[f'{d}_poincare'] = r.poincare
         for c in STAT_COLUMNS:
             arrays[f'{d}_{c}'] = r.stats[c]
+        if r.end_state is not None:
+            arrays[f'{d}_end_state'] = r.end_state
+    scales = physical_scales(metadata)
     write_file(out / 'result.npz', lambda fh: np.savez_compressed(fh, **arrays), True, files)
-    _write_csv(out / 'summary.csv', SUMMARY_COLUMNS, summary_rows(results), files)
+    _write_csv(out / 'summary.csv', summary_columns(scales), summary_rows(results, scales),
+               files)
     _write_csv(out / 'poincare.csv', POINCARE_COLUMNS, poincare_rows(results), files)
     events, jumps = tables(results)
     _write_csv(out / 'events.csv', EVENT_COLUMNS, events, files)
     _write_csv(out / 'jumps.csv', JUMP_COLUMNS, jumps, files)
     if plots:
         from .plotting import save_sweep_plots
-        save_sweep_plots(results, out, title=title, files=files)
+        save_sweep_plots(results, out, title=title, files=files, scales=scales)
     complete = all(r.status == 'complete' for r in results.values()) and not failed_files(
         files)
     meta = dict(metadata)
@@ -261,7 +318,9 @@ def load_result(path):
     Read a result back: ``(results, metadata)``.
 
     ``path`` is ``result.json``, ``result.npz`` or the folder holding them.  Anything that
-    is not a readable, consistent result raises :class:`ConfigError` naming the file.
+    is not a readable, consistent result raises :class:`ConfigError` naming the file.  A
+    direction's ``end_state`` is None where the file has none (results written before the
+    end states were stored, bag analyses).
     """
     p = Path(path)
     if p.is_dir():
@@ -307,12 +366,16 @@ def load_result(path):
             omega = np.asarray(arrays[f'{d}_omega'], dtype=float)
             poincare = np.asarray(arrays[f'{d}_poincare'], dtype=float)
             stats = {c: np.asarray(arrays[f'{d}_{c}'], dtype=float) for c in STAT_COLUMNS}
+            end = arrays.get(f'{d}_end_state')
+            end = None if end is None else np.asarray(end, dtype=float)
             n = omega.shape[0] if omega.ndim == 1 else -1
             if (n < 0 or poincare.ndim != 3 or poincare.shape[0] != n
-                    or poincare.shape[2] != 2 or any(v.shape != (n,) for v in stats.values())):
+                    or poincare.shape[2] != 2 or any(v.shape != (n,) for v in stats.values())
+                    or (end is not None and end.shape != (n, len(END_STATE_COLUMNS)))):
                 raise ValueError(f'arrays of direction {d!r} have inconsistent shapes')
             results[d] = SweepResult(str(d), omega, poincare, stats, str(info['status']),
-                                     str(info['message']), float(info['elapsed_s'] or 0.0))
+                                     str(info['message']), float(info['elapsed_s'] or 0.0),
+                                     end_state=end)
     except (KeyError, TypeError, ValueError, AttributeError) as exc:
         raise ConfigError(f'{p}: not a consistent result ({type(exc).__name__}: '
                           f'{" ".join(str(exc).split())[:200]})') from None

@@ -24,7 +24,9 @@ import time
 
 import numpy as np
 
-from .builder import STAT_COLUMNS, SweepBuilder, SweepResult  # noqa: F401 (the sweep API)
+from .builder import (END_STATE_COLUMNS, STAT_COLUMNS, SweepBuilder,  # noqa: F401 (API)
+                      SweepResult)
+from .restart import end_state
 from ..core.errors import ConfigError, IntegrationError
 from ..core.settings import (DIRECTIONS, IntegratorSettings, ordered, SamplingSettings,
                              split_settings, WindowSettings)
@@ -112,7 +114,8 @@ def run_sweep(model, omegas, direction='up', settings=None, samples_per_mesh=Non
                 solver.set_omega(float(w))
             solver.skip(window.transient)
             samples = solver.step(n_mesh=window.record)
-            builder.add_window(float(w), samples.dte, samples.dte_rate, samples.contact, spm)
+            builder.add_window(float(w), samples.dte, samples.dte_rate, samples.contact, spm,
+                               end_state=end_state(solver))
         except (FloatingPointError, OverflowError, ZeroDivisionError, IntegrationError,
                 ConfigError) as exc:
             builder.stop(w, exc)
@@ -120,6 +123,8 @@ def run_sweep(model, omegas, direction='up', settings=None, samples_per_mesh=Non
         if progress is not None:
             progress(1)
     result = builder.result(time.perf_counter() - t0)
+    if result.end_state is None:  # no frequency done: still a result with states
+        result.end_state = np.zeros((0, len(END_STATE_COLUMNS)))
     return (result, solver) if keep_solver else result
 
 
@@ -141,31 +146,34 @@ def _task(args):
 
 
 class Progress:
-    """A one-line progress bar on stderr (silent unless enabled)."""
+    """
+    A progress bar with rate and ETA on stderr (tqdm), silent unless ``enabled``.
 
-    def __init__(self, total, enabled, width=30):
-        self.total = max(total, 1)
-        self.enabled = enabled
-        self.width = width
+    Callers enable it only on a terminal (``sys.stderr.isatty()``), so logs and pipes get
+    no carriage-return lines; tqdm is imported only then.
+    """
+
+    def __init__(self, total, enabled, unit='frequency', desc='sweep'):
+        self.total = max(int(total), 1)
+        self.enabled = bool(enabled)
         self.done = 0
-        self.t0 = time.perf_counter()
+        self.bar = None
+        if self.enabled:
+            from tqdm import tqdm
+            self.bar = tqdm(total=self.total, desc=desc, unit=unit, file=sys.stderr,
+                            dynamic_ncols=True, smoothing=0.1, leave=True)
 
     def add(self, n):
-        """Count n more frequencies done and redraw."""
+        """Count ``n`` more done and redraw (tqdm limits the redraw rate)."""
         self.done += n
-        if self.enabled:
-            frac = self.done / self.total
-            bar = '#' * int(frac * self.width)
-            rate = self.done / max(time.perf_counter() - self.t0, 1e-9)
-            sys.stderr.write(f'\r[{bar:<{self.width}}] {self.done}/{self.total} '
-                             f'frequencies ({rate:.0f}/s)')
-            sys.stderr.flush()
+        if self.bar is not None:
+            self.bar.update(n)
 
     def close(self):
         """End the line."""
-        if self.enabled:
-            sys.stderr.write('\n')
-            sys.stderr.flush()
+        if self.bar is not None:
+            self.bar.close()
+            self.bar = None
 
 
 def run_tasks(tasks, workers=None, progress=False):

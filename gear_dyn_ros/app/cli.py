@@ -43,6 +43,16 @@ ANALYZE_EPILOG = (
     f'"partial": damaged regions or steps skipped); {EXIT_ERROR} nothing usable (no DTE '
     'stream, no usable model configuration, no complete step, too short, unreadable) or an '
     'output file that could not be written (one line names it).')
+SIMULATE_EPILOG = (
+    'Continuing a branch: --from RESULT --direction up|down --at W starts from the state the '
+    'sweep had when it arrived at the grid frequency nearest W (the end of the previous '
+    "frequency's record window; the first frequency starts from the static equilibrium, as "
+    'the sweep did) and runs its transient and record at W; W must be within half a grid '
+    'step of a frequency the sweep reached. The model and every setting not given come '
+    "from the result, so at a grid W the run repeats the sweep's own Poincare points. "
+    'The gear-pair file may then be left out.')
+#: simulate options that --from takes from the result when they are not given.
+FROM_RESULT = ('method', 'transient', 'record', 'samples_per_mesh', 'steps_per_natural_period')
 
 
 class UsageError(Exception):
@@ -84,9 +94,11 @@ def _add_window_options(p, where):
                    help=f'mesh periods recorded {where} (default 200)')
 
 
-def _add_model_options(p):
-    p.add_argument('config', help='gear-pair YAML file or preset name '
-                   f'({", ".join(list_presets()) or "none found"})')
+def _add_model_options(p, config_optional=False):
+    p.add_argument('config', nargs='?' if config_optional else None,
+                   help='gear-pair YAML file or preset name '
+                   f'({", ".join(list_presets()) or "none found"})'
+                   + ("; with --from, default: the result's" if config_optional else ''))
     p.add_argument('--set', dest='overrides', action='append', default=[],
                    metavar='KEY=VALUE', help='override a file value (dotted key, YAML value)')
     p.add_argument('--flank', choices=('forward', 'reverse'),
@@ -97,8 +109,8 @@ def _add_model_options(p):
                    help='integrator (default rk4; dopri5 is the adaptive reference)')
     p.add_argument('--samples-per-mesh', type=_positive_int('samples_per_mesh'),
                    default=SAMPLING['samples_per_mesh'].default,
-                   help='samples per mesh period (default %(default)s, at most '
-                        f"{SAMPLING['samples_per_mesh'].high})")
+                   help=f"samples per mesh period (default {SAMPLING['samples_per_mesh'].default}"
+                        f", at most {SAMPLING['samples_per_mesh'].high})")
     p.add_argument('--steps-per-natural-period', type=_positive_int(
         'steps_per_natural_period'), default=1024, help='RK4 steps per natural period '
         '(default 1024)')
@@ -130,10 +142,21 @@ def build_parser():
     sw.add_argument('--no-plots', action='store_true', help='tables and result file only')
 
     si = sub.add_parser('simulate', help='one frequency: time history, phase portrait, '
-                        'Poincare map, spectrum')
-    _add_model_options(si)
-    si.add_argument('--omega', type=_float, required=True, help='W = omega_m / omega_n')
+                        'Poincare map, spectrum', epilog=SIMULATE_EPILOG)
+    _add_model_options(si, config_optional=True)
+    si.add_argument('--omega', type=_float, help='W = omega_m / omega_n (from the static '
+                    'equilibrium)')
     si.add_argument('--out', required=True, type=Path, help='output folder')
+    si.add_argument('--from', dest='from_result', type=Path, metavar='RESULT',
+                    help="start from a sweep result's state (result.json, result.npz or "
+                         'their folder); needs --direction and --at')
+    si.add_argument('--direction', choices=('up', 'down'),
+                    help='with --from: the sweep direction whose branch to continue')
+    si.add_argument('--at', type=_float, metavar='W',
+                    help='with --from: the W to run at (within half a grid step of the '
+                         "sweep's frequencies)")
+    # Left None so that --from can tell what was given: the result's values fill the rest.
+    si.set_defaults(**dict.fromkeys(FROM_RESULT))
 
     pl = sub.add_parser('plot', help='redraw the plots of a result file without simulating')
     pl.add_argument('result', type=Path, help='result.json, result.npz or their folder')
@@ -147,6 +170,12 @@ def build_parser():
                     help='also time history, phase portrait, Poincare map and spectrum of '
                          'the steps nearest these W')
     _add_window_options(an, 'per speed plateau (bags without markers)')
+    an.add_argument('--mode', choices=('auto', 'steps', 'plateaus', 'ramp'), default='auto',
+                    help="segmentation: steps (sweep_commander's step markers), plateaus "
+                         '(of constant speed), ramp (Poincare points and order map along '
+                         'the speed); auto (default): steps when there are markers, else a '
+                         'ramp when the speed changes during at least half the time after '
+                         'the start-up plateau, else plateaus')
     an.add_argument('--no-plots', action='store_true', help='tables and result file only')
 
     st = sub.add_parser('study', help="reproduce a study: 'paper' runs every dynamic study "
@@ -200,16 +229,23 @@ def _model(args, overrides=()):
     return cfg, model, scales
 
 
-def _settings(args):
-    """Validate every integrator, sampling and window option once; the three objects."""
-    settings = {'method': args.method, 'transient': args.transient, 'record': args.record,
-                'steps_per_natural_period': args.steps_per_natural_period,
-                'samples_per_mesh': args.samples_per_mesh}
+def _settings(args, base=None):
+    """
+    Validate every integrator, sampling and window option once; the three objects.
+
+    ``base`` (simulate --from): the result's flat settings, for every option not given
+    (None); without it an option not given takes its default.
+    """
+    own = {'method': args.method, 'transient': args.transient, 'record': args.record,
+           'steps_per_natural_period': args.steps_per_natural_period,
+           'samples_per_mesh': args.samples_per_mesh}
+    settings = dict(base or {})
+    settings.update({k: v for k, v in own.items() if v is not None})
     for item in args.solver:
         key, value = parse_override(item)
-        if key not in SOLVER or key in settings:
+        if key not in SOLVER or key in own:
             raise ConfigError(f'--solver {key}: unknown or set by its own option; allowed: '
-                              + ', '.join(k for k in SOLVER if k not in settings))
+                              + ', '.join(k for k in SOLVER if k not in own))
         settings[key] = value
     return split_settings(settings)
 
@@ -320,26 +356,67 @@ def _print_events(out):
               f"{float(r['end_omega']):.4f}")
 
 
-def cmd_simulate(args):
-    """Run ``gear-dyn simulate``."""
-    from ..analysis.results import save_single_run
-    from ..engine import GearSolver
+def _start(args):
+    """Return (W, StartState or None, base settings) of ``simulate`` (see SIMULATE_EPILOG)."""
+    from ..analysis.restart import start_state
 
-    cfg, model, scales = _model(args)
-    settings = _settings(args)
+    if args.from_result is None:
+        if args.direction is not None or args.at is not None:
+            raise UsageError('gear-dyn simulate: error: --direction and --at go with --from '
+                             'RESULT')
+        if args.omega is None or args.config is None:
+            raise UsageError('gear-dyn simulate: error: give CONFIG --omega W, or --from '
+                             'RESULT --direction up|down --at W')
+        return args.omega, None, None
+    if args.omega is not None:
+        raise UsageError('gear-dyn simulate: error: with --from the frequency is --at W, '
+                         'not --omega')
+    if args.direction is None or args.at is None:
+        raise UsageError('gear-dyn simulate: error: --from needs --direction up|down and '
+                         '--at W')
+    start = start_state(args.from_result, args.direction, args.at)
+    return args.at, start, _solver_dict(start.settings) | {
+        'samples_per_mesh': start.settings[1].samples_per_mesh}
+
+
+def cmd_simulate(args):
+    """Run ``gear-dyn simulate`` (from the static equilibrium, or --from a sweep's state)."""
+    from ..analysis.restart import result_model, same_model, start_solver
+    from ..analysis.results import save_single_run
+
+    omega, start, base = _start(args)
+    if start is not None and args.config is None:
+        args.flank = args.flank or start.meta.get('flank')
+        cfg, model, scales = result_model(start.meta, args.overrides, args.flank,
+                                          start.source)
+    else:
+        cfg, model, scales = _model(args)
+    settings = _settings(args, base)
     integrator, sampling, window = settings
-    solver = GearSolver(model, args.omega, sampling.samples_per_mesh, integrator=integrator,
-                        poincare_phase=sampling.poincare_phase)
+    extra = {}
+    if start is not None:
+        print(start.describe())
+        if not same_model(start.meta, model):
+            print(f'warning: the model is not the one of {start.source}: its state is '
+                  "another model's", file=sys.stderr)
+        changed = sorted(k for k, v in _solver_dict(settings).items() if base.get(k) != v)
+        if sampling.samples_per_mesh != base['samples_per_mesh']:
+            changed.append('samples_per_mesh')
+        if changed:
+            print(f"warning: {', '.join(changed)} not the sweep's: the run does not repeat "
+                  'its window', file=sys.stderr)
+        extra['start'] = start.as_dict()
+    solver = start_solver(model, omega, settings, start)
     try:
         solver.skip(window.transient)
         poincare, stats, samples = solver.record(window.record, samples=True)
     except (FloatingPointError, OverflowError, ZeroDivisionError) as exc:
-        raise ConfigError(f'simulate: stopped at omega = {args.omega:.6g}: {exc}; nothing '
+        raise ConfigError(f'simulate: stopped at omega = {omega:.6g}: {exc}; nothing '
                           'written') from None
-    meta = _metadata(cfg, model, scales, settings, args, {'exact_stats': vars(stats)})
+    meta = _metadata(cfg, model, scales, settings, args, dict(extra, exact_stats=vars(stats)))
     row = save_single_run(args.out, samples, poincare, meta, window.period_max,
                           window.period_tol)
-    _print_row(args.omega, row)
+    _print_row(omega, row)
     print(f'results in {args.out}')
     return EXIT_OK
 
@@ -355,7 +432,7 @@ def cmd_analyze(args):
     from ..bags.segments import analyze_bag_file, save_analysis
 
     window = WindowSettings(transient=args.transient, record=args.record)
-    analysis = analyze_bag_file(args.bag, window=window, at=args.at or ())
+    analysis = analyze_bag_file(args.bag, window=window, at=args.at or (), mode=args.mode)
     if args.at and analysis.ramp is not None:
         raise ConfigError(f'--at {args.at[0]}: {args.bag} has no steps to pick from (a ramp)')
     for i, w in enumerate(analysis.warnings):
@@ -436,7 +513,7 @@ def cmd_bag(args):
 def cmd_plot(args):
     """Run ``gear-dyn plot``."""
     from ..analysis.plotting import save_sweep_plots
-    from ..analysis.results import load_result
+    from ..analysis.results import load_result, physical_scales
 
     results, meta = load_result(args.result)
     base = args.result if args.result.is_dir() else args.result.parent
@@ -444,7 +521,7 @@ def cmd_plot(args):
     out.mkdir(parents=True, exist_ok=True)
     config = meta.get('config')
     title = config.get('name', '') if isinstance(config, dict) else ''
-    for p in save_sweep_plots(results, out, title=title):
+    for p in save_sweep_plots(results, out, title=title, scales=physical_scales(meta)):
         print(p)
     if meta.get('status', 'complete') != 'complete':
         print(f'warning: {args.result}: the result is partial (see its status)', file=sys.stderr)

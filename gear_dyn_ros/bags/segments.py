@@ -11,6 +11,17 @@ dropped.  A bag whose speed never holds still is a ramp: Poincare points against
 instantaneous W, and an order map of the DTE (the spectra of
 :func:`~gear_dyn_ros.analysis.spectra.window_amplitudes`).
 
+Which of the three (``mode``, ``gear-dyn analyze --mode``): 'steps' (the markers),
+'plateaus' or 'ramp' force one (markers are then ignored; 'steps' on a bag without markers
+and 'plateaus' on one without a long enough plateau are refused with BagError); 'auto'
+(the default) takes the markers when there are any, else decides at the end of the bag
+(:meth:`BagAnalyzer.segmentation`): a bag is a ramp when its speed was changing during at
+least :data:`RAMP_SHARE` of its time after the start-up plateau (the initial speed, held
+while a driver comes up, is not counted), its plateaus otherwise.  That is what tells the
+main job's ramp apart: sim_node holds a rate-limited speed for each timer tick, so a ramp
+is a staircase of tiny plateaus, each far shorter than ``transient + record`` mesh
+periods, between a start-up and a final plateau that are long enough.
+
 :class:`BagAnalyzer` does all three in one streaming pass over the samples, in log-time
 order: a step's window is reduced as soon as the stream has passed its end, a plateau as
 soon as the speed changes, a ramp's order map window by window (its columns averaged
@@ -59,6 +70,11 @@ SPILL = 1 << 20
 MAX_NOTES, MAX_LINES, MAX_CONFIGS = 10000, 1000, 100000
 #: Characters of an annotation kept (a longer one is cut, with its length noted).
 MAX_TEXT = 1 << 16
+#: The segmentations ``mode`` may ask for ('steps' are the sweep_commander markers).
+MODES = ('auto', 'steps', 'plateaus', 'ramp')
+#: 'auto' without markers: a ramp when the speed changes during at least this share of the
+#: time after the start-up plateau.
+RAMP_SHARE = 0.5
 
 
 @dataclass
@@ -86,7 +102,9 @@ class BagAnalysis:
     (problems and damage included); ``notes`` every annotation that is not a step marker
     ({time, text}, or {time, data} for JSON); ``at`` the (W asked, StepWindow) nearest to
     each ``--at`` value per study label and direction; ``windows`` every step window (only
-    with ``keep_windows``); ``window`` the sweep-window settings it was analyzed with.
+    with ``keep_windows``); ``window`` the sweep-window settings it was analyzed with;
+    ``mode`` the segmentation asked for (:data:`MODES`) and ``reason`` why ``source`` was
+    chosen.
     """
 
     groups: dict = field(default_factory=dict)
@@ -108,6 +126,9 @@ class BagAnalysis:
     at: list = field(default_factory=list)
     damage: str = ''
     window: WindowSettings = field(default_factory=WindowSettings)
+    mode: str = 'auto'
+    reason: str = ''
+    scales: dict = field(default_factory=dict)
 
     def add_problem(self, text):
         """Record a reason the result is partial."""
@@ -131,7 +152,9 @@ class BagAnalysis:
         def capped(items, limit=MAX_LINES):
             return items[:limit] + ([f'... and {len(items) - limit} more'] if len(
                 items) > limit else [])
-        return {'bag': self.bag, 'segmentation': self.source, 'status': self.status,
+        return {'bag': self.bag, 'segmentation': self.source,
+                'segmentation_mode': self.mode, 'segmentation_reason': self.reason,
+                'status': self.status,
                 'message': self.summary(), 'damaged': self.damaged[:MAX_NOTES],
                 'damaged_not_listed': max(0, len(self.damaged) - MAX_NOTES),
                 'damage': self.damage, 'problems': capped(self.problems),
@@ -312,6 +335,8 @@ class _Plateaus:
         self.ring, self.ring_n, self.ring_first = deque(), 0, 0
         self.previous = None
         self.skipped = self.found = 0
+        self.first_change = None
+        self.after_start = 0.0
 
     def feed(self, blk):
         t = blk.t
@@ -327,6 +352,8 @@ class _Plateaus:
         with np.errstate(invalid='ignore'):
             pos = np.flatnonzero(np.abs(d - dprev) > self.rel_tol * d)
         if pos.size:
+            if self.first_change is None:
+                self.first_change = float(t[pos[0] - 1] if pos[0] > 0 else self.prev_t)
             ends = g0 + pos - 1
             starts = np.concatenate([[self.start], ends[:-1]])
             shortest = (self.transient + self.record) * self.an.spm_min
@@ -378,11 +405,13 @@ class _Plateaus:
             return
         w = self._samples(e + 1 - n, e + 1, blk, g0)
         step = float(np.median(np.diff(w.t))) if n > 1 else float(self.prev_d)
+        if a > 0:  # not the start-up plateau: time on plateaus after the first change
+            self.after_start += (e - a) * step
         omega = 2 * np.pi / (spm * step * wn)
         direction = 'up' if self.previous is None or omega >= self.previous else 'down'
         self.previous = omega
         self.an.add_window('plateaus', _dimensionless(w, b, wn, spm, omega, direction, ''),
-                           self.found)
+                           self.found, start_t)
         self.found += 1
 
 
@@ -596,14 +625,18 @@ class BagAnalyzer:
 
     Feed it the events of :meth:`~gear_dyn_ros.bags.reader.SimBagStream.events` with
     :meth:`event` (or :meth:`config`, :meth:`note`, :meth:`samples`, :meth:`gap`), then
-    call :meth:`finish`.  Until a step marker is seen the plateau and ramp analyses run
-    alongside; a valid marker makes it a marked sweep, a plateau long enough a plateau bag.
-    ``window``: the :class:`~gear_dyn_ros.core.settings.WindowSettings` (None: the
-    defaults); ``at``: W values whose nearest step windows (per label and direction) are
-    kept.
+    call :meth:`finish`.  With ``mode`` 'auto', until a step marker is seen the plateau and
+    ramp analyses run alongside; a valid marker makes it a marked sweep, and without one
+    :meth:`segmentation` decides at the end; a forced ``mode`` (:data:`MODES`) runs only
+    its own analysis.  ``window``: the :class:`~gear_dyn_ros.core.settings.WindowSettings`
+    (None: the defaults); ``at``: W values whose nearest step windows (per label and
+    direction) are kept.
     """
 
-    def __init__(self, window=None, at=(), keep_windows=False):
+    def __init__(self, window=None, at=(), keep_windows=False, mode='auto'):
+        if mode not in MODES:
+            raise ConfigError(f'--mode: invalid value {mode!r}; allowed: ' + ', '.join(MODES))
+        self.forced = mode
         self.window = WindowSettings() if window is None else window
         self.transient, self.record = self.window.transient, self.window.record
         self.at = [float(w) for w in at]
@@ -614,8 +647,11 @@ class BagAnalyzer:
         self.spm_min = self.spm_max = None
         self.pending, self.pending_n, self.dropped = deque(), 0, (0, None, None)
         self.mode = None
-        self.plateaus = _Plateaus(self)
-        self.ramp = _Ramp(self)
+        self.plateaus = _Plateaus(self) if mode in ('auto', 'plateaus') else None
+        self.ramp = _Ramp(self) if mode in ('auto', 'ramp') else None
+        self.ignored_markers = 0
+        self.scale_dicts = []
+        self.group_scales = {'markers': {}, 'plateaus': {}}
         self.waiting, self.active, self.seq = [], [], 0
         self.history, self.history_n = deque(), 0
         self.groups = {'markers': {}, 'plateaus': {}}
@@ -668,6 +704,7 @@ class BagAnalyzer:
         i = bisect_right(self.times, key)
         self.times.insert(i, key)
         self.configs.insert(i, (b, wn, spm))
+        self.scale_dicts.insert(i, cfg.get('scales'))
         self.spm_min = spm if self.spm_min is None else min(self.spm_min, spm)
         self.spm_max = spm if self.spm_max is None else max(self.spm_max, spm)
         if source == 'metadata':
@@ -682,6 +719,11 @@ class BagAnalyzer:
         """Return (half backlash, omega_n, samples_per_mesh) in force at time t."""
         i = bisect_right(self.times, t + 1e-12) - 1
         return self.configs[max(i, 0)]
+
+    def scales_at(self, t):
+        """Return the model's whole ``scales`` object in force at time t."""
+        i = bisect_right(self.times, t + 1e-12) - 1
+        return self.scale_dicts[max(i, 0)]
 
     def note(self, t, text):
         """Take an annotation: a step marker (JSON) or any other text, kept."""
@@ -750,6 +792,9 @@ class BagAnalyzer:
             self.history_n -= self.history.popleft()[1].t.size
 
     def _marker(self, t, m):
+        if self.forced in ('plateaus', 'ramp'):
+            self.ignored_markers += 1
+            return
         try:
             fields = parse_marker(m)
         except ValueError as exc:
@@ -823,10 +868,19 @@ class BagAnalyzer:
             if key == 'dte_rate' and missing:
                 self.no_rate += 1
         self.add_window('markers', _dimensionless(w, b, wn, spm, step.omega, step.direction,
-                                                  step.label), (step.t_record, step.seq))
+                                                  step.label), (step.t_record, step.seq),
+                        step.t_start)
 
-    def add_window(self, source, w, seq):
-        """Reduce a step window into its source's, label's and direction's builder."""
+    def add_window(self, source, w, seq, t=None):
+        """
+        Reduce a step window into its source's, label's and direction's builder.
+
+        ``t``: the log time the window's step began (its model's scales are noted).
+        """
+        if t is not None:
+            seen = self.group_scales[source].setdefault(w.label, set())
+            if len(seen) < 2:
+                seen.add(json.dumps(self.scales_at(t), sort_keys=True))
         by_dir = self.groups[source].setdefault(w.label, {})
         if w.direction not in by_dir:
             by_dir[w.direction] = SweepBuilder(w.direction, self.window, w.label)
@@ -839,9 +893,6 @@ class BagAnalyzer:
             best = self.nearest[source].get(key)
             if best is None or abs(w.omega - target) < abs(best.omega - target):
                 self.nearest[source][key] = w
-        if source == 'plateaus' and self.mode is None:
-            self.mode = 'plateaus'
-            self.ramp = None
 
     # -- the end --------------------------------------------------------------------------
     def finish(self, path='the bag', damaged=(), problems=(), warnings=(), topics=None,
@@ -875,10 +926,14 @@ class BagAnalyzer:
         self.active, self.waiting = [], []
         if self.plateaus is not None:
             self.plateaus.finish()
-        source = self.mode or 'ramp'
+        source, reason = self.segmentation(path)
+        if self.ignored_markers:
+            self.warnings.append(f'{self.ignored_markers} step markers ignored (--mode '
+                                 f'{self.forced})')
         result = BagAnalysis(source=source, bag=str(path), topics=dict(topics or {}),
                              damaged=list(damaged), damage=damage, markers=self.markers,
-                             samples=self.samples_n, window=self.window)
+                             samples=self.samples_n, window=self.window, mode=self.forced,
+                             reason=reason)
         result.time_range = (self.t_first, self.t_last) if self.t_first is not None else None
         result.model_at_start = self.first_model or self.meta_model
         if not _shallow(result.model_at_start):
@@ -895,8 +950,14 @@ class BagAnalyzer:
         if source == 'ramp':
             if self.ramp is not None and (self.ramp.points.n or not strict):
                 result.ramp = self.ramp.result()
+            distinct = {json.dumps(d, sort_keys=True) for d in self.scale_dicts}
+            if len(distinct) == 1:
+                result.scales = {'': json.loads(distinct.pop())}
         else:
             result.groups = self._results(source)
+            result.scales = {label: json.loads(next(iter(seen)))
+                             for label, seen in self.group_scales[source].items()
+                             if len(seen) == 1 and label in result.groups}
             result.windows = self.windows[source]
             result.at = [(key[0], w) for key, w in self.nearest[source].items()]
             if source == 'plateaus' and self.plateaus.skipped:
@@ -909,6 +970,49 @@ class BagAnalyzer:
         if strict:
             self._check(result, path)
         return result
+
+    def segmentation(self, path='the bag'):
+        """
+        Return ``(source, reason)``: how the bag is cut, and why, once it has been read.
+
+        'markers' when it had step markers (unless ``mode`` forced another), 'plateaus'
+        or 'ramp' as ``mode`` forces them, else as the module doc says: a ramp when the
+        speed changed during at least :data:`RAMP_SHARE` of the time after the start-up
+        plateau, or when no plateau was long enough; plateaus otherwise (a constant speed
+        included).  A forced 'steps' without markers, or 'plateaus' without a plateau
+        long enough, raises BagError.
+        """
+        shortest = f'{self.transient} + {self.record} mesh periods'
+        pl = self.plateaus
+        if self.mode == 'markers':
+            return 'markers', f'{self.markers} step markers'
+        if self.forced == 'steps':
+            raise BagError(f'{path}: --mode steps: the bag has no usable step markers (the '
+                           'annotations sweep_commander writes); use --mode auto, plateaus '
+                           'or ramp')
+        if self.forced == 'ramp':
+            return 'ramp', 'forced (--mode ramp)'
+        found = pl.found if pl is not None else 0
+        if self.forced == 'plateaus':
+            if not found:
+                raise BagError(f'{path}: --mode plateaus: no plateau of constant speed at least '
+                               f'{shortest} long ({pl.skipped} shorter ones); lower '
+                               '--transient/--record or use --mode ramp')
+            return 'plateaus', f'forced (--mode plateaus): {found} plateaus'
+        if not found:
+            return 'ramp', (f'no step markers and no plateau of constant speed at least '
+                            f'{shortest} long')
+        if pl.first_change is None or self.t_last is None:
+            return 'plateaus', 'no step markers; the speed is constant'
+        after = self.t_last - pl.first_change
+        share = 1.0 - pl.after_start / after if after > 0 else 0.0
+        if share >= RAMP_SHARE:
+            return 'ramp', (f'no step markers; the speed changes during {share:.0%} of the '
+                            f'time after the start-up plateau (--mode plateaus analyzes '
+                            f'its {found} plateaus of at least {shortest})')
+        return 'plateaus', (f'no step markers; {found} plateaus of at least {shortest}, '
+                            f'the speed changes during {share:.0%} of the time after the '
+                            'start-up (--mode ramp for the ramp view)')
 
     def _check(self, result, path):
         if result.source == 'markers' and not result.groups:
@@ -946,7 +1050,7 @@ def window_settings(window=None, transient=None, record=None, period_max=None,
 
 
 def analyze_bag_file(path, transient=None, record=None, period_max=None, period_tol=None,
-                     at=(), window=None):
+                     at=(), window=None, mode='auto'):
     """
     Read and analyze a bag file in one streaming pass; returns a :class:`BagAnalysis`.
 
@@ -954,10 +1058,10 @@ def analyze_bag_file(path, transient=None, record=None, period_max=None, period_
     then 'partial'); a bag that gives nothing to analyze raises BagError naming it and
     what is wrong.  The window settings: ``window`` or the separate values (see
     :func:`window_settings`).  ``at``: W values whose nearest step windows are kept
-    (``--at``).
+    (``--at``); ``mode``: the segmentation (:data:`MODES`, ``--mode``).
     """
     an = BagAnalyzer(window_settings(window, transient, record, period_max, period_tol),
-                     at=at)
+                     at=at, mode=mode)
     stream = SimBagStream(path)
     for event in stream.events():
         an.event(event)
@@ -967,10 +1071,10 @@ def analyze_bag_file(path, transient=None, record=None, period_max=None, period_
 
 
 def analyze_bag(bag, transient=None, record=None, period_max=None, period_tol=None, at=(),
-                window=None):
+                window=None, mode='auto'):
     """Segment and analyze a :class:`~gear_dyn_ros.bags.reader.SimBagData` in memory."""
     an = BagAnalyzer(window_settings(window, transient, record, period_max, period_tol),
-                     at=at, keep_windows=True)
+                     at=at, keep_windows=True, mode=mode)
     if getattr(bag, 'metadata_config', None):
         an.config(None, bag.metadata_config, 'metadata')
     for t, cfg in bag.configs:
@@ -1034,7 +1138,8 @@ def _save_ramp(out, analysis, base, plots):
         windows_per_column=np.array(ramp.windows_per_column)), True, files)
     if plots:
         from ..analysis.plotting import save_ramp_plots
-        save_ramp_plots(ramp.plot_view(), out, files)
+        save_ramp_plots(ramp.plot_view(), out, files,
+                        scales=res.physical_scales({'scales': analysis.scales.get('')}))
     res.write_json(out / 'ramp.json', dict(
         base, **res.stamp(), files=dict(files), windows_per_column=ramp.windows_per_column,
         status='partial' if res.failed_files(files) or analysis.status != 'complete'
@@ -1053,14 +1158,16 @@ def save_analysis(analysis, out_dir, plots=True, title=''):
     top-level ``result.json``: the sweep result itself for a sweep without study labels,
     else an index of format :data:`FORMAT` (with the ramp's files).  Every result.json
     holds the analysis' status, damaged regions, problems and annotations.  Returns
-    {'lines': summary lines, 'folders': sweep folders, 'rows': [(W, row)] of ``--at``};
-    raises the first OutputError after writing all it can.
+    {'lines': summary lines (the first: the segmentation and why), 'folders': sweep
+    folders, 'rows': [(W, row)] of ``--at``}; raises the first OutputError after writing
+    all it can.
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     res.write_json(out / 'result.json', {'format': FORMAT, 'status': 'writing',
                                          'bag': analysis.bag})
-    report = {'lines': [], 'folders': [], 'rows': []}
+    report = {'lines': [f'segmentation: {analysis.source} ({analysis.reason})'],
+              'folders': [], 'rows': []}
     errors = []
     for target, w in analysis.at:
         name = f'at_{w.direction}_W{w.omega:.4f}' + (f'_{w.label}' if w.label else '')
@@ -1094,6 +1201,9 @@ def save_analysis(analysis, out_dir, plots=True, title=''):
             for r in results.values():
                 r.mark_partial(analysis.summary())
         meta = dict(base, grid_point=label, config=analysis.config)
+        scales = res.physical_scales({'scales': analysis.scales.get(label)})
+        if scales:  # one physical model for the whole group: SI columns, rpm axis
+            meta['scales'] = scales
         try:
             path = res.save_result(sub, results, meta, plots=plots,
                                    title=f'{title} {label}'.strip())
