@@ -3,8 +3,9 @@ Compiled kernels cannot go stale: an edit of any engine file reaches every cache
 
 numba checks a cached kernel only against its own file; the engine keys its cache
 directory to a hash of all engine sources (gear_dyn_ros/engine/jit.py).  The test edits
-the backlash law in a copy of the package and runs the RK4 kernels (in rk4.py) again
-with the cache that the unedited copy filled.
+the coefficient evaluator (law.py) in a copy of the package and runs the RK4 kernels (in
+rk4.py, which call it through steps.py) again with the cache that the unedited copy
+filled.
 """
 
 import json
@@ -71,9 +72,10 @@ def test_an_edit_of_the_law_reaches_the_cached_kernels_that_call_it(tmp_path):
 
     law = tree / 'gear_dyn_ros' / 'engine' / 'law.py'
     text = law.read_text()
-    assert text.count('- damping * (rate - te_rate)') == 1
-    law.write_text(text.replace('- damping * (rate - te_rate)', '- 0.0 * (rate - te_rate)'))
+    term = 'acc += (coef[crow, t]'
+    assert text.count(term) == 1
+    law.write_text(text.replace(term, 'acc += (0.0 * coef[crow, t]'))
     edited = probe(tree)
     assert edited['misses'] > 0
-    # Now undamped: lam = 1.3 + 0.2 cos(tau).
-    assert edited['y'][0] == pytest.approx(1.3 + 0.2 * math.cos(tau), abs=1e-8)
+    # Every coefficient of x' = A x + b evaluates to 0 now: the state stands still.
+    assert edited['y'] == [1.5, 0.0] and edited['t'] == tau

@@ -9,8 +9,7 @@ from scipy.optimize import brentq
 
 from gear_dyn_ros.core.model import Dimensionless
 from gear_dyn_ros.engine import GearSolver, steps_per_mesh
-from gear_dyn_ros.engine.law import _branch_coeffs, acceleration, branch_of, mesh_state
-from gear_dyn_ros.engine.law import P_LOAD
+from gear_dyn_ros.engine.models import gear_pair
 
 
 def relative_displacement(samples, model):
@@ -70,27 +69,46 @@ def series_slope(cos_c, sin_c, phi):
             + sum(j * b * np.cos(j * phi) for j, b in enumerate(sin_c, 1)))
 
 
-def test_kernel_fourier_series_equal_the_models_series_cos_and_sin():
+def test_kernel_coefficients_equal_eq_12_with_the_models_series_cos_and_sin():
+    """
+    The packed gear pair, evaluated by the kernels, is eq. (12) with the model's series.
+
+    A x + b in each branch against T - K_s |s| (u - s) - c_s (lam' - e') written out, the
+    indicator offset h against e, the output against the mesh force.
+    """
     rng = np.random.default_rng(7)
     cos_k, sin_k, cos_b, sin_b, cos_e, sin_e = (tuple(rng.normal(0, 0.1, 5)) for _ in range(6))
     model = Dimensionless(damping_ratio=0.05, load=0.1, stiffness_cos=cos_k,
                           stiffness_sin=sin_k, te_cos=cos_e, te_sin=sin_e, back_mean=0.9,
-                          back_cos=cos_b, back_sin=sin_b)
+                          back_cos=cos_b, back_sin=sin_b, mesh_damping='contact')
     omega = 1.7
-    p, harm = model.kernel_params(omega), model.harmonics()
+    packed = gear_pair.pack(model, omega)
+    assert packed.labels == (-1, 0, 1)
     for phase in np.linspace(-7.0, 7.0, 57):
-        kd, kb, te, dte = mesh_state(phase, p, harm)
-        assert kd == pytest.approx(1 + series(cos_k, sin_k, phase), abs=1e-14)
-        assert kb == pytest.approx(0.9 + series(cos_b, sin_b, phase), abs=1e-14)
-        assert te == pytest.approx(series(cos_e, sin_e, phase), abs=1e-14)
-        assert dte == pytest.approx(omega * series_slope(cos_e, sin_e, phase), abs=1e-13)
-        assert model.transmission_error(phase) == pytest.approx(te, abs=1e-14)
+        lam, rate = rng.normal(0, 2), rng.normal(0, 1)
+        e = series(cos_e, sin_e, phase)
+        de = omega * series_slope(cos_e, sin_e, phase)
+        assert packed.offset(phase) == pytest.approx(e, abs=1e-14)
+        assert model.transmission_error(phase) == pytest.approx(e, abs=1e-14)
+        for k, s in enumerate(packed.labels):
+            stiff = {1: 1 + series(cos_k, sin_k, phase), 0: 0.0,
+                     -1: 0.9 + series(cos_b, sin_b, phase)}[s]
+            damping = 0.1 if s else 0.0
+            force = stiff * abs(s) * (lam - e - s) + damping * (rate - de)
+            field, out = packed.field_and_output((lam, rate), phase, k)
+            assert field[0] == rate
+            assert field[1] == pytest.approx(0.1 - force, abs=1e-13)
+            assert out == pytest.approx(force, abs=1e-13)
 
 
 def test_contact_state_at_exactly_one_is_separation():
     """Eq. (13): |u| <= 1 is the dead zone, so u = +-1 exactly is not in contact."""
-    assert (branch_of(1.0), branch_of(-1.0)) == (0, 0)
-    assert (branch_of(np.nextafter(1.0, 2.0)), branch_of(np.nextafter(-1.0, -2.0))) == (1, -1)
+    packed = gear_pair.pack(Dimensionless(damping_ratio=0.05, load=0.0), 1.0)
+
+    def contact(u):
+        return packed.labels[packed.branch_of(u)]
+    assert (contact(1.0), contact(-1.0)) == (0, 0)
+    assert (contact(np.nextafter(1.0, 2.0)), contact(np.nextafter(-1.0, -2.0))) == (1, -1)
     unloaded = GearSolver(Dimensionless(damping_ratio=0.05, load=0.0), 1.0)
     assert unloaded.y[0] == 1.0 and unloaded.contact == 0
     # No load, no TE: the teeth rest at the edge of the dead zone and stay out of contact.
@@ -259,16 +277,11 @@ SEPARATING = Dimensionless(damping_ratio=0.05, load=0.1, stiffness_cos=(-0.2, -0
 
 def naive_rk4(model, omega, n_steps_per_mesh, n_mesh):
     """RK4 re-evaluating the branch at every stage, no event location (order ~2)."""
-    p = model.kernel_params(omega)
-    harm = model.harmonics()
+    packed = gear_pair.pack(model, omega)
     dt = 2 * math.pi / (omega * n_steps_per_mesh)
 
     def f(tau, y):
-        kd, kb, te, dte = mesh_state(omega * tau, p, harm)
-        s = branch_of(y[0] - te)
-        stiff, damping = _branch_coeffs(s, kd, kb, p)
-        return np.array([y[1], acceleration(y[0], y[1], s, stiff, te, dte, p[P_LOAD],
-                                            damping)])
+        return packed.field(y, omega * tau, packed.branch(y, omega * tau))
 
     y = np.array([model.static_dte(), 0.0])
     tau = 0.0

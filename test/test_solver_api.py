@@ -6,6 +6,7 @@ import pytest
 from gear_dyn_ros.core.errors import ConfigError
 from gear_dyn_ros.core.model import Dimensionless
 from gear_dyn_ros.core.params import SOLVER
+from gear_dyn_ros.core.settings import IntegratorSettings
 from gear_dyn_ros.engine import GearSolver, steps_per_mesh
 
 MODEL = Dimensionless(damping_ratio=0.05, load=0.1, stiffness_cos=(-0.2, -0.1),
@@ -30,17 +31,6 @@ def test_split_calls_give_the_same_samples_as_one_call():
     assert np.allclose(tau, whole.tau, rtol=1e-14, atol=0)
     # The state only depends on the phase grid, not on how the run is cut into calls.
     assert np.array_equal(dte, whole.dte)
-
-
-def test_advance_tiles_time_without_gap_or_overlap():
-    solver = GearSolver(MODEL, 0.8, samples_per_mesh=16)
-    dt = solver.sample_interval
-    taus = []
-    for duration in (0.3 * dt, 2.55 * dt, 0.1 * dt, 7.05 * dt, 11.0 * dt):
-        taus.append(solver.advance(duration).tau)
-    tau = np.concatenate(taus)
-    assert tau.size == 21
-    assert np.allclose(np.diff(tau), dt, rtol=1e-12)
 
 
 def test_changing_omega_keeps_phase_and_state_continuous():
@@ -83,7 +73,11 @@ def test_rk4_and_dopri5_solvers_agree():
     ({'samples_per_mesh': 0}, 'samples_per_mesh: invalid value 0'),
     ({'method': 'euler'}, "method: invalid value 'euler'"),
     ({'rtol': 0.5}, 'rtol: invalid value 0.5'),
-    ({'bogus': 1}, 'bogus: unknown solver setting'),
+    ({'bogus': 1}, 'bogus: unknown integrator setting'),
+    ({'samples_per_mesh': 4097}, 'samples_per_mesh: invalid value 4097; allowed: an integer'),
+    ({'poincare_phase': 1.0}, 'poincare_phase: invalid value 1.0'),
+    ({'integrator': {'method': 'rk4'}}, 'integrator: invalid value'),
+    ({'integrator': IntegratorSettings(), 'rtol': 1e-9}, 'rtol: give the integrator settings'),
 ])
 def test_bad_solver_settings(kwargs, fragment):
     with pytest.raises(ConfigError, match=fragment):
@@ -98,3 +92,11 @@ def test_bad_omega_is_rejected_and_state_kept():
         with pytest.raises(ConfigError, match='omega: invalid value'):
             solver.set_omega(bad)
     assert np.array_equal(solver.y, y) and solver.omega == 1.0
+
+
+def test_an_integrator_settings_object_is_used_as_is():
+    settings = IntegratorSettings(method='dopri5', rtol=1e-11, atol=1e-13)
+    solver = GearSolver(MODEL, 1.0, integrator=settings)
+    assert solver.integrator is settings and solver.method == 'dopri5'
+    flat = GearSolver(MODEL, 1.0, method='dopri5', rtol=1e-11, atol=1e-13)
+    assert np.array_equal(solver.step(n_mesh=2).dte, flat.step(n_mesh=2).dte)

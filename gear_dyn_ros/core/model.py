@@ -46,7 +46,6 @@ import sys
 import numpy as np
 
 from .errors import ConfigError
-from ..engine.law import P_BACK_MEAN, P_DAMP_CONTACT, P_DAMP_SEPARATION, P_LOAD, P_SIZE, P_W
 
 #: Largest |T bar| and |e bar| (units of the half backlash b); see the module doc.
 MAX_DIMENSIONLESS = 1e6
@@ -88,33 +87,6 @@ class Dimensionless:
     back_cos: tuple = ()
     back_sin: tuple = ()
     mesh_damping: str = 'always'
-
-    def harmonics(self):
-        """Return the (6, n) harmonic matrix the kernels take (see engine.law)."""
-        rows = (self.stiffness_cos, self.stiffness_sin, self.back_cos, self.back_sin,
-                self.te_cos, self.te_sin)
-        n = max(1, max(len(r) for r in rows))
-        harm = np.zeros((6, n))
-        for i, r in enumerate(rows):
-            harm[i, :len(r)] = r
-        return harm
-
-    def kernel_params(self, omega, allow_zero=False):
-        """
-        Parameter vector p of the kernels at frequency ratio W = ``omega``.
-
-        ``allow_zero`` admits W = 0 (a stopped mesh, for the time-regime kernel).
-        """
-        if not ((omega > 0 or (allow_zero and omega == 0)) and math.isfinite(omega)):
-            low = '>= 0' if allow_zero else '> 0'
-            raise ConfigError(f'omega: invalid value {omega!r}; allowed: a finite number {low}')
-        p = np.zeros(P_SIZE)
-        p[P_W] = omega
-        p[P_LOAD] = self.load
-        p[P_DAMP_CONTACT] = 2.0 * self.damping_ratio
-        p[P_DAMP_SEPARATION] = 2.0 * self.damping_ratio if self.mesh_damping == 'always' else 0.0
-        p[P_BACK_MEAN] = self.back_mean
-        return p
 
     def transmission_error(self, phase):
         """Return e bar at mesh phase ``phase`` (rad), eq. (4) / b."""

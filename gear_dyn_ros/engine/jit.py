@@ -2,11 +2,11 @@
 The one decorator of every engine kernel: ``njit`` with a cache keyed to the engine source.
 
 numba validates a cached kernel only against its *own* file's time stamp: a kernel in
-``rk4.py`` that calls the backlash law in ``law.py`` keeps its old machine code after an
-edit of ``law.py``, so a user who edits the law would silently run the old physics.
+``rk4.py`` that calls the law in ``law.py`` keeps its old machine code after an edit of
+``law.py``, so a user who edits the law would silently run the old physics.
 :func:`kernel` therefore caches every engine kernel in a directory named by a hash of all
-``*.py`` files of this package (content, not time stamps): any edit of any engine file
-selects a fresh, empty directory and so recompiles every kernel.
+``*.py`` files of this package and its subpackages (content, not time stamps): any edit of
+any engine file selects a fresh, empty directory and so recompiles every kernel.
 
 Where: ``$NUMBA_CACHE_DIR/gear_dyn_ros-<hash>`` when the user sets ``NUMBA_CACHE_DIR``;
 else ``__pycache__/numba-<hash>`` beside this file when that is writable (stale siblings
@@ -23,17 +23,20 @@ import os
 from pathlib import Path
 import shutil
 
-from numba import config, njit
+from numba import config, njit, types
 
 HERE = Path(__file__).resolve().parent
 
 
 @functools.lru_cache(maxsize=None)
 def source_hash():
-    """Return a short SHA-256 of the names and contents of the engine's ``*.py`` files."""
+    """Return a short SHA-256 of the paths and contents of the engine's ``*.py`` files."""
     digest = hashlib.sha256()
-    for path in sorted(HERE.glob('*.py')):
-        digest.update(path.name.encode() + b'\0' + path.read_bytes() + b'\0')
+    for path in sorted(HERE.rglob('*.py')):
+        if '__pycache__' in path.parts:
+            continue
+        name = path.relative_to(HERE).as_posix()
+        digest.update(name.encode() + b'\0' + path.read_bytes() + b'\0')
     return digest.hexdigest()[:16]
 
 
@@ -75,7 +78,30 @@ def _cache_dir_set():
         config.CACHE_DIR = saved
 
 
-def kernel(func):
-    """Compile ``func`` with ``numba.njit(cache=True)``, cached under :func:`cache_dir`."""
+def kernel(func=None, *, refcount=True):
+    """
+    Compile ``func`` with ``numba.njit(cache=True)``, cached under :func:`cache_dir`.
+
+    ``@kernel(refcount=False)`` is for kernels that allocate no array and keep none: they
+    only borrow the arrays their caller holds, so numba's reference counting is left out
+    (``_nrt=False``).  It costs an atomic increment and decrement per array argument at
+    every call that is not inlined, which made the evaluator and the RK4 step about twice
+    as slow as their arithmetic.
+
+    A call from one kernel to another is compiled for the argument types without their
+    literal values: numba would otherwise compile (and optimize into every caller) one
+    specialization per constant passed, e.g. per slot index or True/False flag, which
+    multiplied the compile time of the engine.
+    """
+    if func is None:
+        return functools.partial(kernel, refcount=refcount)
     with _cache_dir_set():
-        return njit(cache=True)(func)
+        dispatcher = njit(cache=True, _nrt=refcount, error_model='numpy')(func)
+    template = dispatcher.get_call_template
+
+    def get_call_template(args, kws):
+        return template(tuple(types.unliteral(a) for a in args),
+                        {k: types.unliteral(v) for k, v in kws.items()})
+
+    dispatcher.get_call_template = get_call_template
+    return dispatcher

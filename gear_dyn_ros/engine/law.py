@@ -1,199 +1,354 @@
 """
-The dimensionless backlash law (12)-(14), written once for every integrator family.
+The law of a packed model family, evaluated: coefficients, branches, field, indicator, outputs.
 
-The equation, in dimensionless time tau and mesh phase phi (W = omega_m / omega_n,
-dphi/dtau = W)::
+A family (:mod:`gear_dyn_ros.engine.family`) is data; this module is the one place that
+reads it in kernels.  In branch k the state obeys x' = A_k(phi) x + b_k(phi); the branch
+follows from the indicator u = g . x - h(phi) and the sorted thresholds
+(:func:`branch_of`).
 
-    lam'' + K_s(phi) f_s(lam - e) + c_s (lam' - e') = T          (12)
-    f_s(u) = |s| (u - s),  s = +1 if u > 1, 0 if |u| <= 1, -1 if u < -1   (13)
+Packed form, two arrays (:attr:`~gear_dyn_ros.engine.family.Packed.kernel_args`), so that
+every kernel call passes two arrays, not a dozen (numba's compile time grows with the
+arguments passed down the call tree):
 
-``s`` is the contact branch: +1 drive-side contact, 0 tooth separation, -1 backside
-contact.  The paper prints the restoring function as lam - e + 1 for u > 1; that is a sign
-slip (it would make the force jump at u = 1 and contradict Fig. 18): the dead zone is
-u - 1 for u > 1 and u + 1 for u < -1, which is what f_s above is.
+- ``coef`` (float): rows 0 .. P-1 are the series S_p [mean, cos_1 .. cos_H, sin_1 ..
+  sin_H] the coefficients are made of (S_0 = 1; zero series pad P to a multiple of 4);
+  row P holds g, row P + 1 the thresholds, row P + 2 the coefficient c_t of each term;
+- ``meta`` (int): sizes and where the tables start (``M_*``); the harmonics each series
+  uses; the tie rule of each threshold; where each entry's terms start (terms are sorted
+  by entry); each term's series p_t, q_t.
 
-Parameter vector ``p`` (float64 array), see :data:`P_SIZE`:
-``[W, load T, damping 2 zeta in contact, damping in separation, mean backside stiffness]``.
-Harmonic matrix ``harm`` (6 x n): rows stiffness cos/sin (drive side, relative to k0),
-backside stiffness cos/sin, transmission error cos/sin (units of b), harmonic j = column+1.
+An entry (a coefficient) is the sum of its terms c_t S_p(phi) S_q(phi)
+(:class:`~gear_dyn_ros.engine.series.Expr`).  Entry layout (m = n + 1): branch k's step
+block at ``k * step_rows(n)`` holds A_k[i, j] at ``i * m + j``, b_k[i] at ``i * m + n``,
+then h and dh/dtau; branch k's output functional at ``branches * step_rows(n) + k * m``:
+o_k[j] at ``j``, o0_k at ``n``.
+
+Work arrays (:func:`new_workspace`): ``vals`` holds entry values at one phase per row
+("slot", V_*), the harmonics and the series values; ``blk`` holds (n, M) blocks (stages,
+B_* work).  States travel as blocks Y of shape (n, M): the last column is the state (it
+gets the affine term b_k), the columns before it, when M > 1, a Jacobian (they do not);
+an operation on the last ``m`` columns touches the state alone for m = 1.
+
+The one evaluator, :func:`eval_terms`: cos(j phi), sin(j phi) from ONE cos/sin pair by
+the angle-addition recurrence (or advanced by a fixed rotation, for the time regime),
+every series once (four at a time, in registers), then the terms.  Kernel calls that take
+arrays cost more than the sums they would do, so the loops of the evaluator, of an RK4
+step and of the hot loops are written out, not split into helpers.
 """
 
 import numpy as np
 
 from .jit import kernel
 
-P_W = 0
-P_LOAD = 1
-P_DAMP_CONTACT = 2
-P_DAMP_SEPARATION = 3
-P_BACK_MEAN = 4
-P_SIZE = 5
+# Solver state vector; the n states follow from X_STATE on.
+X_TAU = 0
+X_INDEX = 1
+X_BRANCH = 2
+X_STATE = 3
 
-# Columns of the statistics accumulator filled by the run kernels.
+# One output sample; the n states follow from O_STATE on.
+O_TAU = 0
+O_BRANCH = 1
+O_OUT = 2
+O_STATE = 3
+
+# Statistics accumulator; the time in branch k is at S_TIME + k.
 S_MIN = 0
 S_MAX = 1
 S_SUM = 2
 S_SUMSQ = 3
 S_COUNT = 4
-S_T_DRIVE = 5
-S_T_SEPARATION = 6
-S_T_BACKSIDE = 7
-S_SWITCHES = 8
-S_SIZE = 9
+S_SWITCHES = 5
+S_GRAZING = 6
+S_TIME = 7
 
-# Columns of the state vector.
-X_TAU = 0
-X_LAM = 1
-X_RATE = 2
-X_INDEX = 3
-X_BRANCH = 4
-X_SIZE = 5
+# meta header.  M_ROWS: P, the number of series (g is coef row P).  Tables: harmonics of
+# series p at meta[meta[M_NH] + p], tie rule of threshold i at meta[meta[M_TIE] + i],
+# entry e's terms t in meta[meta[M_START] + e] .. meta[meta[M_START] + e + 1] - 1, term
+# t's series (p, q) at meta[meta[M_TERMS] + 2 t + 0, 1].
+M_N = 0
+M_BRANCHES = 1
+M_ROWS = 2
+M_HARM = 3
+M_FOLD = 4
+M_NH = 5
+M_TIE = 6
+M_TOP = 7
+M_TERMS = 8
+M_ENTRIES = 9
+M_START = 10
+M_SIZE = 11
 
-# Columns of a stored sample.
-O_TAU = 0
-O_LAM = 1
-O_RATE = 2
-O_BRANCH = 3
-O_FORCE = 4
-O_SIZE = 5
+# Modes of eval_terms: harmonics fresh from the phase, as held, or rotated first.
+FRESH = 0
+HELD = 1
+TURN = 2
+
+# Slots (rows) of ``vals`` and their users.
+V_START = 0      # RK4 step: start, midpoint, end (steps.rk4_at)
+V_MID = 1
+V_END = 2
+V_STAGE = 3      # DOPRI5 stages 3 .. 8 (steps.dopri_step)
+V_HOLD = 9       # a run kernel's outputs at a sample
+V_FROM = 10      # saltation: the branch left and the branch entered (events.saltation)
+V_TO = 11
+V_VEC = 12       # a vector of n: DOPRI5's error estimate, the saltation jump
+V_RCOS = 13      # free.run_free: harmonics rotated step by step, and the rotation
+V_RSIN = 14
+V_ROTC = 15
+V_ROTS = 16
+V_POOL = 17      # the series values at the phase being evaluated
+V_SIZE = 18
+
+# Blocks of ``blk``: 0 .. 6 the stages of RK4 / DOPRI5, then the work blocks.
+B_TRIAL = 8      # events.locate: the state after a trial step
+B_BEST = 9       # events.locate: the located state
+B_REST = 10      # rk4.crossing_step: the rest of a step after a crossing
+B_MACRO = 11     # rk4.crossing_macro: one sub-step
+B_LOCAL = 12     # Python-side helpers
+B_DOPRI = 13     # steps.dopri_step: stage state
+B_SIZE = 14
+
+# Status codes returned by the kernels (GearSolver turns them into IntegrationError).
+OK = 0
+LOCATE_CAP = 1   # events.locate: MAX_LOCATE_ITERATIONS without converging
+DOPRI_CAP = 2    # dopri: MAX_DOPRI_STEPS attempts within one sample interval
+NONFINITE = 3    # the indicator left the finite range (no branch to cross into)
+
+
+@kernel(refcount=False)
+def step_rows(n):
+    """Return the entries of one branch's step block: [A_k | b_k] (n x (n + 1)), h, dh/dtau."""
+    return n * (n + 1) + 2
+
+
+@kernel(refcount=False)
+def step_base(branch, n):
+    """Return the first entry of branch ``branch``'s step block."""
+    return branch * (n * (n + 1) + 2)
 
 
 @kernel
-def branch_of(u):
+def new_workspace(coef, meta, cols):
+    """Return the work arrays ``(vals, blk)`` for blocks of ``cols`` columns (module doc)."""
+    n = meta[M_N]
+    width = max(meta[M_ENTRIES], meta[M_HARM], meta[M_ROWS], n, 1)
+    return np.zeros((V_SIZE, width)), np.zeros((B_SIZE, n, cols))
+
+
+@kernel(refcount=False)
+def eval_terms(phase, mode, e0, e1, coef, meta, vals, slot):
     """
-    Contact branch of the relative displacement u = lam - e (eq. 13).
+    Set the entries e0 .. e1-1 of vals[slot] to the sums of their terms at ``phase``.
 
-    Returns +1 (drive-side contact, u > 1), 0 (separation, |u| <= 1), -1 (backside, u < -1).
+    ``mode``: FRESH takes the harmonics of ``phase`` from ONE cos/sin pair by the
+    angle-addition recurrence; HELD uses those in vals[V_RCOS], vals[V_RSIN]; TURN first
+    advances these by the rotation in vals[V_ROTC], vals[V_ROTS] (harmonic j by j delta).
+    Every series is evaluated once, four at a time in registers (the packed series are
+    sorted longest first and padded to a multiple of four, so a group of constants costs
+    no harmonics), then each entry sums its terms c_t S_p S_q.  An entry without terms is
+    never written: it stays 0 from :func:`new_workspace` on.
     """
-    if u > 1.0:
-        return 1
-    if u < -1.0:
-        return -1
-    return 0
+    width = meta[M_HARM]
+    if mode == TURN:
+        for j in range(meta[M_TOP]):
+            c = vals[V_RCOS, j]
+            s = vals[V_RSIN, j]
+            vals[V_RCOS, j] = c * vals[V_ROTC, j] - s * vals[V_ROTS, j]
+            vals[V_RSIN, j] = s * vals[V_ROTC, j] + c * vals[V_ROTS, j]
+    c1 = 1.0
+    s1 = 0.0
+    if mode == FRESH:
+        c1 = np.cos(phase)
+        s1 = np.sin(phase)
+    nh = meta[M_NH]
+    for p in range(0, meta[M_ROWS], 4):
+        a0 = coef[p, 0]
+        a1 = coef[p + 1, 0]
+        a2 = coef[p + 2, 0]
+        a3 = coef[p + 3, 0]
+        # Sorted longest first: the group's first series has the most harmonics.
+        count = meta[nh + p]
+        if mode == FRESH:
+            c = c1
+            s = s1
+            for j in range(count):
+                a0 += coef[p, 1 + j] * c + coef[p, 1 + width + j] * s
+                a1 += coef[p + 1, 1 + j] * c + coef[p + 1, 1 + width + j] * s
+                a2 += coef[p + 2, 1 + j] * c + coef[p + 2, 1 + width + j] * s
+                a3 += coef[p + 3, 1 + j] * c + coef[p + 3, 1 + width + j] * s
+                c, s = c * c1 - s * s1, s * c1 + c * s1
+        else:
+            for j in range(count):
+                c = vals[V_RCOS, j]
+                s = vals[V_RSIN, j]
+                a0 += coef[p, 1 + j] * c + coef[p, 1 + width + j] * s
+                a1 += coef[p + 1, 1 + j] * c + coef[p + 1, 1 + width + j] * s
+                a2 += coef[p + 2, 1 + j] * c + coef[p + 2, 1 + width + j] * s
+                a3 += coef[p + 3, 1 + j] * c + coef[p + 3, 1 + width + j] * s
+        vals[V_POOL, p] = a0
+        vals[V_POOL, p + 1] = a1
+        vals[V_POOL, p + 2] = a2
+        vals[V_POOL, p + 3] = a3
+    crow = meta[M_ROWS] + 2
+    tt = meta[M_TERMS]
+    start = meta[M_START]
+    for e in range(e0, e1):
+        t0 = meta[start + e]
+        t1 = meta[start + e + 1]
+        if t1 > t0:
+            acc = 0.0
+            for t in range(t0, t1):
+                acc += (coef[crow, t] * vals[V_POOL, meta[tt + 2 * t]]
+                        * vals[V_POOL, meta[tt + 2 * t + 1]])
+            vals[slot, e] = acc
 
 
-@kernel
-def acceleration(lam, rate, s, stiffness, te, te_rate, load, damping):
+@kernel(refcount=False)
+def eval_block(phase, branch, full, coef, meta, vals, slot):
     """
-    Right-hand side lam'' of eq. (12) in branch ``s``; the backlash law is written only here.
+    Evaluate branch ``branch``'s step block at ``phase`` into vals[slot].
 
-    ``stiffness`` is K_s at this instant, ``te``/``te_rate`` are e and de/dtau,
-    ``damping`` is the coefficient of (lam' - e') (2 zeta, or 0 in separation if chosen).
+    ``full`` includes h and dh/dtau (the indicator), else only [A_k | b_k].
     """
-    restoring = abs(s) * (lam - te - s)
-    return load - stiffness * restoring - damping * (rate - te_rate)
+    n = meta[M_N]
+    base = branch * (n * (n + 1) + 2)
+    end = base + (n * (n + 1) + 2 if full else n * (n + 1))
+    eval_terms(phase, FRESH, base, end, coef, meta, vals, slot)
 
 
-@kernel
-def fourier(phase, cos_c, sin_c):
+@kernel(refcount=False)
+def eval_output(phase, branch, mode, coef, meta, vals, slot):
+    """Evaluate branch ``branch``'s output entries (``mode`` as eval_terms); return base."""
+    n = meta[M_N]
+    base = meta[M_BRANCHES] * (n * (n + 1) + 2) + branch * (n + 1)
+    eval_terms(phase, mode, base, base + n + 1, coef, meta, vals, slot)
+    return base
+
+
+@kernel(refcount=False)
+def branch_of(u, coef, meta):
     """
-    Value and phase-derivative of sum_j cos_c[j-1] cos(j phase) + sin_c[j-1] sin(j phase).
+    Branch index of indicator value u: the thresholds below u (ties by the tie rules).
 
-    Uses the angle-addition recurrence, so one cos/sin pair serves all harmonics.
+    u == t_i exactly belongs to the branch above t_i when its tie rule is 1, else below.
     """
-    c1 = np.cos(phase)
-    s1 = np.sin(phase)
-    cj = c1
-    sj = s1
-    value = 0.0
-    deriv = 0.0
-    for j in range(cos_c.size):
-        jj = j + 1.0
-        value += cos_c[j] * cj + sin_c[j] * sj
-        deriv += jj * (sin_c[j] * cj - cos_c[j] * sj)
-        cj, sj = cj * c1 - sj * s1, sj * c1 + cj * s1
-    return value, deriv
+    rows = meta[M_ROWS]
+    tie = meta[M_TIE]
+    k = 0
+    for i in range(meta[M_BRANCHES] - 1):
+        t = coef[rows + 1, i]
+        if u > t or (u == t and meta[tie + i] == 1):
+            k += 1
+    return k
 
 
-@kernel
-def mesh_state(phase, p, harm):
-    """K_drive, K_back, e and de/dtau at mesh phase ``phase`` (rad)."""
-    kd, _ = fourier(phase, harm[0], harm[1])
-    kb, _ = fourier(phase, harm[2], harm[3])
-    te, dte = fourier(phase, harm[4], harm[5])
-    return 1.0 + kd, p[P_BACK_MEAN] + kb, te, p[P_W] * dte
-
-
-@kernel
-def _branch_coeffs(s, kd, kb, p):
-    """Stiffness and damping coefficient that apply in branch ``s``."""
-    if s == 1:
-        return kd, p[P_DAMP_CONTACT]
-    if s == -1:
-        return kb, p[P_DAMP_CONTACT]
-    return 0.0, p[P_DAMP_SEPARATION]
-
-
-@kernel
-def _boundary_between(s_from, s_to):
-    """Return the boundary u = +-1 crossed first when leaving s_from towards s_to."""
-    if s_from == 1 or (s_from == 0 and s_to == 1):
-        return 1.0
-    return -1.0
-
-
-@kernel
-def _branch_across(s_from, boundary):
-    """Branch entered when branch s_from is left through ``boundary``."""
-    if boundary > 0.0:
-        return 0 if s_from == 1 else 1
-    return 0 if s_from == -1 else -1
-
-
-@kernel
-def illinois_start(u0, boundary, g_end):
+@kernel(refcount=False)
+def bounds(branch, coef, meta):
     """
-    Left bracket value g(0) = u0 - boundary for the crossing search.
+    Return the interval of ``branch``: ``(lo, lo_in, hi, hi_in)``.
 
-    A start exactly on (or, by round-off, beyond) the boundary counts as just inside.
+    u belongs to the branch when (u > lo or u == lo and lo_in) and (u < hi or u == hi and
+    hi_in); lo is -inf for the first branch, hi +inf for the last.  Scalars, so that the
+    hot loops test "still in this branch?" without a kernel call per step.
     """
-    fa = u0 - boundary
-    if fa == 0.0 or (fa > 0.0) == (g_end > 0.0):
-        fa = -g_end * 1e-16
-    return fa
+    rows = meta[M_ROWS]
+    tie = meta[M_TIE]
+    lo, lo_in, hi, hi_in = -np.inf, False, np.inf, False
+    if branch > 0:
+        lo = coef[rows + 1, branch - 1]
+        lo_in = meta[tie + branch - 1] == 1
+    if branch < meta[M_BRANCHES] - 1:
+        hi = coef[rows + 1, branch]
+        hi_in = meta[tie + branch] == 0
+    return lo, lo_in, hi, hi_in
 
 
-@kernel
-def illinois_point(a, fa, b, fb):
-    """Next trial point of the Illinois (modified regula falsi) iteration."""
-    c = b - fb * (b - a) / (fb - fa)
-    if not (a < c < b):
-        c = 0.5 * (a + b)
-    return c
+@kernel(refcount=False)
+def inside(u, lo, lo_in, hi, hi_in):
+    """Whether u lies in the interval ``(lo, lo_in, hi, hi_in)`` of :func:`bounds`."""
+    return (u > lo or (u == lo and lo_in)) and (u < hi or (u == hi and hi_in))
 
 
-@kernel
-def illinois_update(a, fa, b, fb, side, c, fc):
-    """
-    Shrink the bracket [a, b] with the trial point (c, fc).
-
-    Returns a, fa, b, fb, side and whether c became the left end (the side of the branch
-    being left).
-    """
-    if (fc > 0.0) == (fb > 0.0):
-        if side == -1:
-            fa *= 0.5
-        return a, fa, c, fc, -1, False
-    if side == 1:
-        fb *= 0.5
-    return c, fc, b, fb, 1, True
+@kernel(refcount=False)
+def field_row(vals, slot, base, n, i, y, c, affine):
+    """Row i of A_k y[:, c] (+ b_k[i] when ``affine``), A_k read from vals[slot]."""
+    row = base + i * (n + 1)
+    acc = vals[slot, row] * y[0, c]
+    for j in range(1, n):
+        acc += vals[slot, row + j] * y[j, c]
+    if affine:
+        acc += vals[slot, row + n]
+    return acc
 
 
-@kernel
-def fold_sample(acc, lam):
-    """Add one DTE sample to the min/max/sum/sum-of-squares statistics."""
-    if lam < acc[S_MIN]:
-        acc[S_MIN] = lam
-    if lam > acc[S_MAX]:
-        acc[S_MAX] = lam
-    acc[S_SUM] += lam
-    acc[S_SUMSQ] += lam * lam
+@kernel(refcount=False)
+def indicator(vals, slot, base, coef, meta, y, c):
+    """Return u = g . y[:, c] - h (h read from vals[slot])."""
+    n = meta[M_N]
+    rows = meta[M_ROWS]
+    acc = coef[rows, 0] * y[0, c]
+    for i in range(1, n):
+        acc += coef[rows, i] * y[i, c]
+    return acc - vals[slot, base + n * (n + 1)]
+
+
+@kernel(refcount=False)
+def indicator_rate(vals, slot, base, coef, meta, y, c):
+    """Return du/dtau = g . (A_k y[:, c] + b_k) - dh/dtau (from vals[slot])."""
+    n = meta[M_N]
+    rows = meta[M_ROWS]
+    acc = 0.0
+    for i in range(n):
+        if coef[rows, i] != 0.0:
+            acc += coef[rows, i] * field_row(vals, slot, base, n, i, y, c, True)
+    return acc - vals[slot, base + n * (n + 1) + 1]
+
+
+@kernel(refcount=False)
+def output_value(vals, slot, base, n, y, c):
+    """Return o_k . y[:, c] + o0_k, with the output rows evaluated into vals[slot]."""
+    acc = vals[slot, base] * y[0, c]
+    for j in range(1, n):
+        acc += vals[slot, base + j] * y[j, c]
+    return acc + vals[slot, base + n]
+
+
+@kernel(refcount=False)
+def fold_sample(acc, v):
+    """Add one sample of the folded coordinate to the min/max/sum/sum-of-squares."""
+    if v < acc[S_MIN]:
+        acc[S_MIN] = v
+    if v > acc[S_MAX]:
+        acc[S_MAX] = v
+    acc[S_SUM] += v
+    acc[S_SUMSQ] += v * v
     acc[S_COUNT] += 1.0
 
 
-def new_stats():
-    """Return a fresh statistics accumulator (S_* columns)."""
-    acc = np.zeros(S_SIZE)
+@kernel
+def field_and_output(x, phase, branch, coef, meta, out):
+    """
+    Write A_k x + b_k at ``phase`` into ``out`` (1-D) and return the output functional.
+
+    For the Python side (:class:`~gear_dyn_ros.engine.family.Packed`, the scipy reference).
+    """
+    n = meta[M_N]
+    vals, blk = new_workspace(coef, meta, 1)
+    y = blk[B_LOCAL]
+    for i in range(n):
+        y[i, 0] = x[i]
+    eval_block(phase, branch, False, coef, meta, vals, V_START)
+    base = step_base(branch, n)
+    for i in range(n):
+        out[i] = field_row(vals, V_START, base, n, i, y, 0, True)
+    obase = eval_output(phase, branch, FRESH, coef, meta, vals, V_HOLD)
+    return output_value(vals, V_HOLD, obase, n, y, 0)
+
+
+def new_stats(n_branches):
+    """Return a fresh statistics accumulator (S_* columns, one time per branch)."""
+    acc = np.zeros(S_TIME + n_branches)
     acc[S_MIN] = np.inf
     acc[S_MAX] = -np.inf
     return acc

@@ -1,83 +1,121 @@
 """
-Fixed-step RK4 kernels with exact location of every backlash-boundary crossing.
+Fixed-step RK4 kernels with exact location of every branch crossing.
 
-Inside one contact branch equation (12) is linear with phase-periodic coefficients, so one
-RK4 step of fixed size from a fixed mesh phase is an affine map ``y -> A y + c``.
+Inside one branch the family is affine with phase-periodic coefficients, so one RK4 step
+of fixed size from a fixed mesh phase is an affine map ``x -> M x + q``.
 :func:`build_step_maps` tabulates these maps for every step of a mesh period and every
-branch; :func:`run_steps` applies them (six flops a step) and, for a step whose end lies in
-another branch, falls back to genuine RK4 sub-steps split at the crossing instants, located
-to round-off by :func:`gear_dyn_ros.engine.events.locate`.  Each sub-step
-integrates one smooth branch, which keeps the method fourth order through impacts.
+branch; :func:`run_steps` applies them and, for a step whose end lies in another branch
+(or whose interpolated indicator leaves the branch and comes back), falls back to genuine
+RK4 sub-steps split at the crossing instants, located to round-off by
+:func:`gear_dyn_ros.engine.events.locate`.  Each sub-step integrates one smooth branch,
+which keeps the method fourth order through impacts.
+
+Grazing.  A step whose trajectory touches a threshold tangentially can switch branch many
+times within one step; after :data:`MAX_SWITCHES_PER_STEP` located switches the rest of the
+step is integrated in the last branch entered.  That is not an error (the part left is a
+sliver of a step next to a tangency, where both branches' fields nearly agree), so it does
+not stop the run; it is counted (``S_GRAZING``, reported as
+:attr:`gear_dyn_ros.engine.GearSolver.grazing_fallbacks`) so that a user can see it.
 """
 
 import numpy as np
 
-from .events import locate, RK4
+from .events import locate, saltation
 from .jit import kernel
-from .law import (_boundary_between, _branch_across, _branch_coeffs, branch_of, fold_sample,
-                  fourier, mesh_state, O_BRANCH, O_FORCE, O_LAM, O_RATE, O_TAU, P_LOAD, P_W,
-                  S_MAX, S_MIN, S_SWITCHES, S_T_DRIVE, X_BRANCH, X_INDEX, X_LAM, X_RATE,
-                  X_TAU)
-from .steps import rk4_core, rk4_free
+from .law import (B_BEST, B_MACRO, B_REST, bounds, branch_of, eval_output, eval_terms, fold_sample,
+                  FRESH, indicator, indicator_rate, inside, M_BRANCHES, M_FOLD, M_N, M_ROWS,
+                  new_workspace, NONFINITE, O_BRANCH, O_OUT, O_STATE, O_TAU, OK, S_GRAZING, S_MAX,
+                  S_MIN, S_SWITCHES, S_TIME, step_base, step_rows, V_END, V_HOLD, V_MID, V_START,
+                  X_BRANCH, X_INDEX, X_STATE, X_TAU)
+from .steps import rk4_at, rk4_block
 
 MAX_SWITCHES_PER_STEP = 8
 
+# Functionals tabulated per grid point and branch (see grid_col).
+G_RATE = 0   # du/dtau = sigma . [x, 1]
+G_FOLD = 1   # d x[fold] / dtau
+G_OUT = 2    # output
+
+
+@kernel(refcount=False)
+def grid_col(branch, which, n):
+    """Return the first column of functional ``which`` (G_*) of ``branch`` in the grid."""
+    return 1 + (3 * branch + which) * (n + 1)
+
+
+@kernel(refcount=False)
+def _fill_grid(grid, k, phase, vals, slot, coef, meta):
+    """Tabulate h and every branch's G_* functionals at grid point k from vals[slot]."""
+    n = meta[M_N]
+    rows = meta[M_ROWS]
+    fold = meta[M_FOLD]
+    grid[k, 0] = vals[slot, n * (n + 1)]
+    for b in range(meta[M_BRANCHES]):
+        base = step_base(b, n)
+        rate = grid_col(b, G_RATE, n)
+        fcol = grid_col(b, G_FOLD, n)
+        for j in range(n + 1):
+            acc = 0.0
+            for i in range(n):
+                acc += coef[rows, i] * vals[slot, base + i * (n + 1) + j]
+            grid[k, rate + j] = acc
+            grid[k, fcol + j] = vals[slot, base + fold * (n + 1) + j]
+        grid[k, rate + n] -= vals[slot, base + n * (n + 1) + 1]
+        obase = eval_output(phase, b, FRESH, coef, meta, vals, V_HOLD)
+        ocol = grid_col(b, G_OUT, n)
+        for j in range(n + 1):
+            grid[k, ocol + j] = vals[V_HOLD, obase + j]
+
 
 @kernel
-def build_step_maps(n_steps, substeps, phase0, p, harm):
+def build_step_maps(n_steps, substeps, phase0, w, coef, meta):
     """
-    Tabulate one mesh period of fixed RK4 steps as affine maps.
+    Tabulate one mesh period of fixed RK4 steps as affine maps, for every branch.
 
     Each of the ``n_steps`` macro steps is the composition of ``substeps`` RK4 steps of
     size h = 2 pi / (W n_steps substeps); applying its map equals taking those RK4 steps
-    (to round-off).  Returns ``maps`` (3, n_steps, 6) with ``[A00, A01, A10, A11, c0, c1]``
-    for branch index s + 1, and ``grid`` (n_steps + 1, 4) with K_drive, K_back, e,
-    de/dtau at the macro-step boundaries phi_k = phase0 + 2 pi k / n_steps.
+    (to round-off).  Returns ``maps`` (n_branches, n_steps, n, n + 1), row i of [M | q]
+    for each branch and step, and ``grid`` (n_steps + 1, 1 + 3 n_branches (n + 1)): h and
+    the G_* functionals (:func:`grid_col`) at the macro-step boundaries phi_k = phase0 +
+    2 pi k / n_steps.  The coefficients of all branches at one phase share one cos/sin
+    pair.
     """
-    w = p[P_W]
+    n = meta[M_N]
+    nb = meta[M_BRANCHES]
+    cols = n + 1
+    vals, blk = new_workspace(coef, meta, cols)
     n_fine = n_steps * substeps
     dphi = 2.0 * np.pi / n_fine
     h = dphi / w
-    half = np.empty((2 * n_fine + 1, 4))
-    for i in range(2 * n_fine + 1):
-        kd, kb, te, dte = mesh_state(phase0 + 0.5 * dphi * i, p, harm)
-        half[i, 0] = kd
-        half[i, 1] = kb
-        half[i, 2] = te
-        half[i, 3] = dte
-    maps = np.empty((3, n_steps, 6))
-    load = p[P_LOAD]
+    rows = nb * step_rows(n)
+    maps = np.empty((nb, n_steps, n, cols))
+    grid = np.empty((n_steps + 1, 1 + 3 * nb * (n + 1)))
+    blocks = np.empty((nb, n, cols))
+    s0, s1, s2 = V_START, V_MID, V_END
+    eval_terms(phase0, FRESH, 0, rows, coef, meta, vals, s0)
     for k in range(n_steps):
-        for s in range(-1, 2):
-            m00, m01, m10, m11, q0, q1 = 1.0, 0.0, 0.0, 1.0, 0.0, 0.0
-            for j in range(substeps):
-                i0 = 2 * (k * substeps + j)
-                k0, damping = _branch_coeffs(s, half[i0, 0], half[i0, 1], p)
-                k1, _ = _branch_coeffs(s, half[i0 + 1, 0], half[i0 + 1, 1], p)
-                k2, _ = _branch_coeffs(s, half[i0 + 2, 0], half[i0 + 2, 1], p)
-                args = (h, s, load, damping,
-                        k0, half[i0, 2], half[i0, 3],
-                        k1, half[i0 + 1, 2], half[i0 + 1, 3],
-                        k2, half[i0 + 2, 2], half[i0 + 2, 3])
-                c0, c1 = rk4_core(0.0, 0.0, *args)
-                x0, x1 = rk4_core(1.0, 0.0, *args)
-                v0, v1 = rk4_core(0.0, 1.0, *args)
-                a00, a01, a10, a11 = x0 - c0, v0 - c0, x1 - c1, v1 - c1
-                m00, m01, m10, m11 = (a00 * m00 + a01 * m10, a00 * m01 + a01 * m11,
-                                      a10 * m00 + a11 * m10, a10 * m01 + a11 * m11)
-                q0, q1 = a00 * q0 + a01 * q1 + c0, a10 * q0 + a11 * q1 + c1
-            row = maps[s + 1, k]
-            row[0] = m00
-            row[1] = m01
-            row[2] = m10
-            row[3] = m11
-            row[4] = q0
-            row[5] = q1
-    grid = half[::2 * substeps].copy()
+        _fill_grid(grid, k, phase0 + 0.5 * dphi * (2 * k * substeps), vals, s0, coef, meta)
+        for b in range(nb):
+            for i in range(n):
+                for j in range(cols):
+                    blocks[b, i, j] = 1.0 if i == j else 0.0
+        for j in range(substeps):
+            i0 = 2 * (k * substeps + j)
+            eval_terms(phase0 + 0.5 * dphi * (i0 + 1), FRESH, 0, rows, coef, meta, vals, s1)
+            eval_terms(phase0 + 0.5 * dphi * (i0 + 2), FRESH, 0, rows, coef, meta, vals, s2)
+            for b in range(nb):
+                rk4_block(blocks[b], blocks[b], cols, h, step_base(b, n), vals, s0, s1, s2,
+                          blk)
+            s0, s2 = s2, s0
+        for b in range(nb):
+            for i in range(n):
+                for j in range(cols):
+                    maps[b, k, i, j] = blocks[b, i, j]
+    _fill_grid(grid, n_steps, phase0 + 0.5 * dphi * (2 * n_fine), vals, s0, coef, meta)
     return maps, grid
 
 
-@kernel
+@kernel(refcount=False)
 def hermite_root(u0, m0, u1, m1, level):
     """
     Root x in [0, 1] where a cubic Hermite interpolant crosses ``level``.
@@ -102,80 +140,126 @@ def hermite_root(u0, m0, u1, m1, level):
     return min(max(x, 1e-12), 1.0 - 1e-12)
 
 
-@kernel
-def _crossing_step(lam, rate, end_lam, end_rate, phase, dt, s, s_end, e0, de0, e1, de1, p,
-                   harm, acc, record):
-    """
-    Integrate one fixed step that changes branch, split at every boundary crossing.
+@kernel(refcount=False)
+def toward(branch_from, branch_to, coef, meta):
+    """Return the threshold crossed first from branch_from towards branch_to, and the step."""
+    thresholds = meta[M_ROWS] + 1
+    if branch_to > branch_from:
+        return coef[thresholds, branch_from], 1
+    return coef[thresholds, branch_from - 1], -1
 
-    ``end_lam``/``end_rate`` is the step's end state in branch s, ``e0``, ``de0``, ``e1``,
-    ``de1`` the transmission error and its rate at the start and end of the step.  Returns the end
-    state and branch; the time spent in each branch is added to ``acc`` when ``record``.
+
+@kernel(refcount=False)
+def crossing_step(y, m, phase, dt, branch, branch_end, u0, du0, u1, du1, w, coef, meta, vals,
+                  blk, acc, record):
     """
-    w = p[P_W]
+    Integrate one RK4 step of ``y`` that changes branch, split at every crossing.
+
+    Acts on the last m columns of ``y``, in place.  ``u0``, ``du0`` are the indicator and
+    its rate at the start, ``u1``, ``du1`` at the end of the unsplit step in ``branch``
+    (which ended in ``branch_end``).  Jacobian columns (m > 1) get the saltation matrix at
+    each crossing.  The time spent in each branch is added to ``acc`` when ``record``; a
+    grazing fallback is always counted.  Returns the branch at the end and a status.
+    """
+    n, cols = y.shape
+    c_state = cols - 1
+    best = blk[B_BEST]
+    rest = blk[B_REST]
     elapsed = 0.0
-    boundary = _boundary_between(s, s_end)
-    g_end = end_lam - e1 - boundary
-    guess = dt * hermite_root(lam - e0, dt * (rate - de0), end_lam - e1, dt * (end_rate - de1),
-                              boundary)
-    for _ in range(MAX_SWITCHES_PER_STEP):
+    boundary, direction = toward(branch, branch_end, coef, meta)
+    g_end = u1 - boundary
+    u_start = u0
+    guess = dt * hermite_root(u0, dt * du0, u1, dt * du1, boundary)
+    for attempt in range(MAX_SWITCHES_PER_STEP):
         here = phase + w * elapsed
-        theta, lam, rate = locate(RK4, lam, rate, here, dt - elapsed, s, boundary, g_end,
-                                  guess, p, harm)
+        theta, status = locate(y, here, dt - elapsed, branch, boundary, u_start, g_end, guess,
+                               w, coef, meta, vals, blk)
+        if status != OK:
+            return branch, status
         if record:
-            acc[S_T_DRIVE + 1 - s] += theta
+            acc[S_TIME + branch] += theta
             acc[S_SWITCHES] += 1.0
+        if m > 1:
+            rk4_at(y, y, m, here, theta, branch, w, coef, meta, vals, blk, False)
+        for i in range(n):
+            y[i, c_state] = best[i, c_state]
         elapsed += theta
-        s = _branch_across(s, boundary)
+        saltation(y, m, phase + w * elapsed, branch, branch + direction, coef, meta, vals)
+        branch += direction
+        u_start = boundary
         remaining = dt - elapsed
         if remaining <= 0.0:
-            return lam, rate, s
-        el, er = rk4_free(lam, rate, phase + w * elapsed, remaining, s, p, harm)
-        guess_branch = branch_of(el - e1)
-        if guess_branch == s:
+            return branch, OK
+        rk4_at(y, rest, m, phase + w * elapsed, remaining, branch, w, coef, meta, vals, blk,
+               False)
+        u_rest = indicator(vals, V_END, step_base(branch, n), coef, meta, rest, c_state)
+        if not np.isfinite(u_rest):
+            return branch, NONFINITE
+        guess_branch = branch_of(u_rest, coef, meta)
+        if guess_branch == branch or attempt == MAX_SWITCHES_PER_STEP - 1:
+            # Too many switches in one step (grazing): finish it in the last branch.
+            if guess_branch != branch:
+                acc[S_GRAZING] += 1.0
             if record:
-                acc[S_T_DRIVE + 1 - s] += remaining
-            return el, er, s
-        boundary = _boundary_between(s, guess_branch)
-        g_end = el - e1 - boundary
+                acc[S_TIME + branch] += remaining
+            for c in range(cols - m, cols):
+                for i in range(n):
+                    y[i, c] = rest[i, c]
+            return branch, OK
+        boundary, direction = toward(branch, guess_branch, coef, meta)
+        g_end = u_rest - boundary
         guess = -1.0
-    # Too many switches in one step (grazing): finish the step in the last branch.
-    remaining = dt - elapsed
-    if record:
-        acc[S_T_DRIVE + 1 - s] += remaining
-    if remaining > 0.0:
-        lam, rate = rk4_free(lam, rate, phase + w * elapsed, remaining, s, p, harm)
-    return lam, rate, s
+    return branch, OK
 
 
-@kernel
-def _crossing_macro(lam, rate, phase, h, substeps, s, p, harm, acc, record):
+@kernel(refcount=False)
+def crossing_macro(y, m, phase, h, substeps, branch, w, coef, meta, vals, blk, acc, record):
     """
-    Integrate a macro step that may change branch as its ``substeps`` RK4 steps.
+    Integrate a macro step that may change branch as its ``substeps`` RK4 steps, in place.
 
-    Each RK4 step of size h is split at its boundary crossings.  Returns the end state
-    and branch.
+    Each RK4 step of size h is split at its crossings (:func:`crossing_step`); the end
+    coefficients of one step serve as the start of the next.  Returns the branch at the
+    end and a status.
     """
-    w = p[P_W]
-    e0, de0 = fourier(phase, harm[4], harm[5])
-    de0 *= w
+    n, cols = y.shape
+    c_state = cols - 1
+    sub = blk[B_MACRO]
+    rows = step_rows(n)
+    have_start = False
+    lo, lo_in, hi, hi_in = bounds(branch, coef, meta)
     for j in range(substeps):
         here = phase + w * h * j
-        el, er = rk4_free(lam, rate, here, h, s, p, harm)
-        e1, de1 = fourier(here + w * h, harm[4], harm[5])
-        de1 *= w
-        s_end = branch_of(el - e1)
-        if s_end != s:
-            el, er, s_end = _crossing_step(lam, rate, el, er, here, h, s, s_end, e0, de0, e1,
-                                           de1, p, harm, acc, record)
-        elif record:
-            acc[S_T_DRIVE + 1 - s] += h
-        lam, rate, s = el, er, s_end
-        e0, de0 = e1, de1
-    return lam, rate, s
+        rk4_at(y, sub, m, here, h, branch, w, coef, meta, vals, blk, have_start)
+        base = step_base(branch, n)
+        u1 = indicator(vals, V_END, base, coef, meta, sub, c_state)
+        branch_end = branch
+        if not inside(u1, lo, lo_in, hi, hi_in):
+            if not np.isfinite(u1):
+                return branch, NONFINITE
+            branch_end = branch_of(u1, coef, meta)
+            u0 = indicator(vals, V_START, base, coef, meta, y, c_state)
+            du0 = indicator_rate(vals, V_START, base, coef, meta, y, c_state)
+            du1 = indicator_rate(vals, V_END, base, coef, meta, sub, c_state)
+            branch_end, status = crossing_step(y, m, here, h, branch, branch_end, u0, du0, u1,
+                                               du1, w, coef, meta, vals, blk, acc, record)
+            if status != OK:
+                return branch_end, status
+            have_start = False
+            lo, lo_in, hi, hi_in = bounds(branch_end, coef, meta)
+        else:
+            if record:
+                acc[S_TIME + branch] += h
+            for c in range(cols - m, cols):
+                for i in range(n):
+                    y[i, c] = sub[i, c]
+            for r in range(base, base + rows):
+                vals[V_START, r] = vals[V_END, r]
+            have_start = True
+        branch = branch_end
+    return branch, OK
 
 
-@kernel
+@kernel(refcount=False)
 def hermite_extremum(u0, m0, u1, m1):
     """
     Interior extremum of the cubic Hermite interpolant on x in [0, 1].
@@ -204,25 +288,21 @@ def hermite_extremum(u0, m0, u1, m1):
             + (x3 - x2) * m1)
 
 
-@kernel
-def grazes(s, u0, m0, u1, m1):
+@kernel(refcount=False)
+def grazes(u0, m0, u1, m1, lo, lo_in, hi, hi_in):
     """
-    Whether u leaves branch s and returns within one step.
+    Whether u leaves its branch (the interval of :func:`~.law.bounds`) and returns.
 
-    True when the Hermite interpolant of u (end values u0, u1, slopes m0, m1 per step)
-    has an interior extremum beyond a boundary of s although both ends are inside it.
+    True when the Hermite interpolant of u over one step (end values u0, u1, slopes m0,
+    m1 per step) has an interior extremum outside the interval although both ends are in.
     """
     v = hermite_extremum(u0, m0, u1, m1)
     if np.isnan(v):
         return False
-    if s == 1:
-        return v <= 1.0
-    if s == -1:
-        return v >= -1.0
-    return v > 1.0 or v < -1.0
+    return not inside(v, lo, lo_in, hi, hi_in)
 
 
-@kernel
+@kernel(refcount=False)
 def _extremum(acc, l0, r0, l1, r1, dt):
     """Fold the extremum of the cubic Hermite interpolant over one step into min/max."""
     v = hermite_extremum(l0, dt * r0, l1, dt * r1)
@@ -234,73 +314,140 @@ def _extremum(acc, l0, r0, l1, r1, dt):
         acc[S_MAX] = v
 
 
+@kernel(refcount=False)
+def _rate(grid, k, col, y, c, n):
+    """Return the functional at grid[k, col:col + n + 1] applied to [y[:, c], 1]."""
+    acc = grid[k, col + n]
+    for j in range(n):
+        acc += grid[k, col + j] * y[j, c]
+    return acc
+
+
+@kernel(refcount=False)
+def macro_step(y, nxt, m, maps, grid, k, branch, dt, substeps, phase, w, coef, meta, vals,
+               blk, acc, record):
+    """
+    Advance the last m columns of ``y`` by macro step k into ``nxt``; return branch, status.
+
+    The tabulated map is used unless the step ends in another branch or its Hermite
+    interpolant of u leaves the branch; then :func:`crossing_macro` integrates it.  The
+    state column sees exactly the arithmetic of :func:`run_steps`.
+    """
+    n, cols = y.shape
+    rows = meta[M_ROWS]
+    c = cols - 1
+    for cc in range(cols - m, cols):
+        for i in range(n):
+            acc_i = maps[branch, k, i, 0] * y[0, cc]
+            for j in range(1, n):
+                acc_i += maps[branch, k, i, j] * y[j, cc]
+            nxt[i, cc] = acc_i + maps[branch, k, i, n] if cc == c else acc_i
+    u0 = -grid[k, 0]
+    u1 = -grid[k + 1, 0]
+    for i in range(n):
+        u0 += coef[rows, i] * y[i, c]
+        u1 += coef[rows, i] * nxt[i, c]
+    lo, lo_in, hi, hi_in = bounds(branch, coef, meta)
+    col = grid_col(branch, G_RATE, n)
+    if not inside(u1, lo, lo_in, hi, hi_in) or grazes(
+            u0, dt * _rate(grid, k, col, y, c, n), u1, dt * _rate(grid, k + 1, col, nxt, c, n),
+            lo, lo_in, hi, hi_in):
+        for cc in range(cols - m, cols):
+            for i in range(n):
+                nxt[i, cc] = y[i, cc]
+        return crossing_macro(nxt, m, phase, dt / substeps, substeps, branch, w, coef, meta,
+                              vals, blk, acc, record)
+    if record:
+        acc[S_TIME + branch] += dt
+    return branch, OK
+
+
 @kernel
-def run_steps(x, n_steps, maps, grid, substeps, p, harm, phase0, stride, out, poincare, acc,
-              record):
+def run_steps(x, n_steps, maps, grid, substeps, w, coef, meta, phase0, stride, out, poincare,
+              acc, record):
     """
     Advance the state ``x`` (X_* columns) by ``n_steps`` fixed steps.
 
     One (macro) step lasts one mesh period / ``maps.shape[1]`` and is ``substeps`` RK4
-    steps; a macro step that ends in another branch, or whose Hermite interpolant of u
-    leaves the branch and comes back, is integrated sub-step by sub-step with event
-    location.
-
-    Every ``stride`` steps (stride > 0) a sample ``[tau, lam, lam', s, F]`` is written to
-    ``out`` (F = K_s f_s + c_s (lam' - e'), the dimensionless mesh force of eq. (5)).
-    At phase index 0 the Poincare point ``[lam, lam']`` is written to ``poincare``.  With
-    ``record`` the statistics accumulator ``acc`` is updated.  Returns the number of
-    samples and Poincare points written.
+    steps, taken as :func:`macro_step` does (written out here: this is the hot loop, so
+    scalar indexing, no views, and no kernel call taking arrays on the common path: the
+    branch test uses the scalar bounds of the current branch).  Every ``stride`` steps
+    (stride > 0) a sample (O_* columns: time, branch, output, state) is written to
+    ``out``.  At phase index 0 the Poincare point (the state) is written to ``poincare``.
+    With ``record`` the statistics accumulator ``acc`` is updated.  Returns the number of
+    samples and Poincare points written, and a status (on a failure ``x`` holds the state
+    before the failing step).
     """
+    n = meta[M_N]
+    rows = meta[M_ROWS]
+    fold = meta[M_FOLD]
     n_grid = maps.shape[1]
-    dt = 2.0 * np.pi / (n_grid * p[P_W])
-    lam = x[X_LAM]
-    rate = x[X_RATE]
+    dt = 2.0 * np.pi / (n_grid * w)
+    vals, blk = new_workspace(coef, meta, 1)
+    y = np.empty((n, 1))
+    nxt = np.empty((n, 1))
+    for i in range(n):
+        y[i, 0] = x[X_STATE + i]
     k = int(x[X_INDEX])
-    s = int(x[X_BRANCH])
+    branch = int(x[X_BRANCH])
+    lo, lo_in, hi, hi_in = bounds(branch, coef, meta)
+    col = grid_col(branch, G_RATE, n)
     tau0 = x[X_TAU]
     tau = tau0
     n_out = 0
     n_poincare = 0
-    for i in range(n_steps):
-        m = maps[s + 1, k]
-        nl = m[0] * lam + m[1] * rate + m[4]
-        nr = m[2] * lam + m[3] * rate + m[5]
+    status = OK
+    for step in range(n_steps):
         k_end = k + 1
-        if k_end == n_grid:
-            k_end = 0
-        g = grid[k + 1]
-        g0 = grid[k]
-        s_end = branch_of(nl - g[2])
-        if s_end != s or grazes(s, lam - g0[2], dt * (rate - g0[3]), nl - g[2],
-                                dt * (nr - g[3])):
-            nl, nr, s_end = _crossing_macro(lam, rate, phase0 + 2.0 * np.pi * k / n_grid,
-                                            dt / substeps, substeps, s, p, harm, acc, record)
+        u0 = -grid[k, 0]
+        u1 = -grid[k_end, 0]
+        for i in range(n):
+            acc_i = maps[branch, k, i, 0] * y[0, 0]
+            for j in range(1, n):
+                acc_i += maps[branch, k, i, j] * y[j, 0]
+            nxt[i, 0] = acc_i + maps[branch, k, i, n]
+            u0 += coef[rows, i] * y[i, 0]
+            u1 += coef[rows, i] * nxt[i, 0]
+        branch_end = branch
+        if not inside(u1, lo, lo_in, hi, hi_in) or grazes(
+                u0, dt * _rate(grid, k, col, y, 0, n), u1, dt * _rate(grid, k_end, col, nxt, 0, n),
+                lo, lo_in, hi, hi_in):
+            for i in range(n):
+                nxt[i, 0] = y[i, 0]
+            branch_end, status = crossing_macro(nxt, 1, phase0 + 2.0 * np.pi * k / n_grid,
+                                                dt / substeps, substeps, branch, w, coef,
+                                                meta, vals, blk, acc, record)
+            if status != OK:
+                break
         elif record:
-            acc[S_T_DRIVE + 1 - s] += dt
-        tau = tau0 + (i + 1) * dt
+            acc[S_TIME + branch] += dt
         if record:
-            _extremum(acc, lam, rate, nl, nr, dt)
-            fold_sample(acc, nl)
-        lam = nl
-        rate = nr
-        s = s_end
-        k = k_end
+            _extremum(acc, y[fold, 0], _rate(grid, k, grid_col(branch, G_FOLD, n), y, 0, n),
+                      nxt[fold, 0],
+                      _rate(grid, k_end, grid_col(branch_end, G_FOLD, n), nxt, 0, n), dt)
+            fold_sample(acc, nxt[fold, 0])
+        for i in range(n):
+            y[i, 0] = nxt[i, 0]
+        if branch_end != branch:
+            branch = branch_end
+            lo, lo_in, hi, hi_in = bounds(branch, coef, meta)
+            col = grid_col(branch, G_RATE, n)
+        tau = tau0 + (step + 1) * dt
+        k = 0 if k_end == n_grid else k_end
         if stride > 0 and k % stride == 0:
-            stiff, damping = _branch_coeffs(s, g[0], g[1], p)
-            o = out[n_out]
-            o[O_TAU] = tau
-            o[O_LAM] = lam
-            o[O_RATE] = rate
-            o[O_BRANCH] = s
-            o[O_FORCE] = stiff * abs(s) * (lam - g[2] - s) + damping * (rate - g[3])
+            out[n_out, O_TAU] = tau
+            out[n_out, O_BRANCH] = branch
+            out[n_out, O_OUT] = _rate(grid, k_end, grid_col(branch, G_OUT, n), y, 0, n)
+            for i in range(n):
+                out[n_out, O_STATE + i] = y[i, 0]
             n_out += 1
         if k == 0 and poincare.shape[0] > n_poincare:
-            poincare[n_poincare, 0] = lam
-            poincare[n_poincare, 1] = rate
+            for i in range(n):
+                poincare[n_poincare, i] = y[i, 0]
             n_poincare += 1
     x[X_TAU] = tau
-    x[X_LAM] = lam
-    x[X_RATE] = rate
+    for i in range(n):
+        x[X_STATE + i] = y[i, 0]
     x[X_INDEX] = k
-    x[X_BRANCH] = s
-    return n_out, n_poincare
+    x[X_BRANCH] = branch
+    return n_out, n_poincare, status

@@ -1,11 +1,12 @@
 """
-The solver object: one stepping API over the RK4 and DOPRI5 kernels.
+The solver object: one stepping API over the RK4, DOPRI5, time-regime and variational kernels.
 
 :class:`GearSolver` follows scipy's solver vocabulary (``t``, ``y``, ``status``,
 ``message``, ``step``) and adds what a frequency sweep and a real-time node need:
 ``skip`` (transients without storing), ``record`` (Poincare points and statistics),
-``advance`` (a duration, returning whole samples and carrying the remainder), and
-``set_omega``/``set_model`` between calls with the mesh phase continuous.
+``monodromy`` (the Jacobian over whole mesh periods), and ``set_omega``/``set_model``
+between calls with the mesh phase continuous.  The model's family (the gear pair of eq. 12
+or any other registered in :mod:`gear_dyn_ros.engine.models`) is found from its type.
 
 Time is dimensionless (tau = omega_n t).  Samples are taken ``samples_per_mesh`` times per
 mesh period on a phase grid anchored at the Poincare phase; the state always sits on that
@@ -31,19 +32,25 @@ import math
 import numpy as np
 
 from . import dopri, rk4
-from .jit import kernel
-from .law import (_branch_coeffs, branch_of, new_stats, O_BRANCH, O_FORCE, O_LAM, O_RATE,
-                  O_SIZE, O_TAU, P_BACK_MEAN, P_LOAD, P_W, S_COUNT, S_MAX, S_MIN, S_SIZE,
-                  S_SUM, S_SUMSQ, S_SWITCHES, S_T_BACKSIDE, S_T_DRIVE, S_T_SEPARATION,
-                  X_BRANCH, X_INDEX, X_LAM, X_RATE, X_SIZE, X_TAU)
-from .rk4 import _crossing_step
-from .steps import rk4_core
-from ..core.errors import ConfigError
-from ..core.params import SOLVER
+from .dopri import MAX_DOPRI_STEPS
+from .events import MAX_LOCATE_ITERATIONS
+from .free import run_free
+from .law import (DOPRI_CAP, LOCATE_CAP, new_stats, NONFINITE, O_BRANCH, O_OUT, O_STATE, O_TAU, OK,
+                  S_COUNT, S_GRAZING, S_MAX, S_MIN, S_SUM, S_SUMSQ, S_SWITCHES, S_TIME, X_BRANCH,
+                  X_INDEX, X_STATE, X_TAU)
+from .models import family_of
+from .variational import run_jacobian
+from ..core.errors import ConfigError, IntegrationError
+from ..core.params import SAMPLING
+from ..core.settings import IntegratorSettings
 
 MAX_STEPS_PER_MESH = 2 ** 20
 #: Macro-grid points per natural period (tables, statistics, grazing checks).
 GRID_PER_NATURAL_PERIOD = 64
+
+
+class NonFiniteStateError(IntegrationError, FloatingPointError):
+    """The state left the finite range (also a FloatingPointError, as callers catch)."""
 
 
 @dataclass
@@ -53,7 +60,9 @@ class Samples:
 
     All dimensionless: ``tau`` time, ``dte`` lambda bar, ``dte_rate`` d lambda bar / d tau,
     ``contact`` the branch (+1 drive side, 0 separation, -1 backside), ``force`` the mesh
-    force F_n / (k0 b) of eq. (5), ``omega`` the W they were computed at.
+    force F_n / (k0 b) of eq. (5), ``omega`` the W they were computed at.  For any family:
+    ``dte``/``dte_rate`` are the first two state coordinates, ``contact`` the branch label,
+    ``force`` the output functional, and ``state`` (n_samples, n) the whole state.
     """
 
     tau: np.ndarray
@@ -62,12 +71,16 @@ class Samples:
     contact: np.ndarray
     force: np.ndarray
     omega: float
+    state: np.ndarray = None
 
     @classmethod
-    def from_block(cls, block, omega):
-        """Wrap the kernels' (n, O_SIZE) output block."""
-        return cls(block[:, O_TAU].copy(), block[:, O_LAM].copy(), block[:, O_RATE].copy(),
-                   block[:, O_BRANCH].astype(np.int8), block[:, O_FORCE].copy(), omega)
+    def from_block(cls, block, omega, labels):
+        """Wrap the kernels' (n_samples, O_STATE + n) output block."""
+        state = block[:, O_STATE:].copy()
+        second = state[:, 1].copy() if state.shape[1] > 1 else np.zeros(len(block))
+        contact = np.asarray(labels, dtype=np.int8)[block[:, O_BRANCH].astype(np.intp)]
+        return cls(block[:, O_TAU].copy(), state[:, 0].copy(), second, contact,
+                   block[:, O_OUT].copy(), omega, state)
 
     def __len__(self):
         return self.tau.size
@@ -75,7 +88,12 @@ class Samples:
 
 @dataclass
 class Stats:
-    """Statistics of lambda bar over a recorded window (time fractions exact to round-off)."""
+    """
+    Statistics of lambda bar over a recorded window (time fractions exact to round-off).
+
+    For any family: the folded coordinate's statistics, and the time fractions of the
+    branches labelled +1, 0 and -1 (0.0 where a family has no such label).
+    """
 
     dte_min: float
     dte_max: float
@@ -88,16 +106,17 @@ class Stats:
     switches: int
 
     @classmethod
-    def from_accumulator(cls, acc):
-        """Reduce the kernels' accumulator."""
+    def from_accumulator(cls, acc, labels):
+        """Reduce the kernels' accumulator (branch k labelled ``labels[k]``)."""
         n = max(acc[S_COUNT], 1.0)
         mean = acc[S_SUM] / n
         ms = acc[S_SUMSQ] / n
-        total = acc[S_T_DRIVE] + acc[S_T_SEPARATION] + acc[S_T_BACKSIDE]
+        times = {label: acc[S_TIME + k] for k, label in enumerate(labels)}
+        total = sum(acc[S_TIME:S_TIME + len(labels)])
         total = total if total > 0 else 1.0
         return cls(acc[S_MIN], acc[S_MAX], mean, math.sqrt(max(ms, 0.0)),
-                   math.sqrt(max(ms - mean * mean, 0.0)), acc[S_T_DRIVE] / total,
-                   acc[S_T_SEPARATION] / total, acc[S_T_BACKSIDE] / total,
+                   math.sqrt(max(ms - mean * mean, 0.0)), times.get(1, 0.0) / total,
+                   times.get(0, 0.0) / total, times.get(-1, 0.0) / total,
                    int(acc[S_SWITCHES]))
 
 
@@ -139,153 +158,63 @@ def lowest_mesh_omega(samples_per_mesh, steps_per_natural_period=1024, min_steps
     return (steps_per_natural_period + GRID_PER_NATURAL_PERIOD) / room
 
 
-@kernel
-def _harmonics_at(phase, cj, sj):
-    """Fill cj, sj with cos(j phase), sin(j phase), j = 1 ... n (exact trigonometry)."""
-    for j in range(cj.size):
-        cj[j] = np.cos((j + 1.0) * phase)
-        sj[j] = np.sin((j + 1.0) * phase)
-
-
-@kernel
-def _rotate(cj, sj, rc, rs):
-    """Advance every harmonic by its rotation (rc, rs) = (cos j delta, sin j delta)."""
-    for j in range(cj.size):
-        c = cj[j]
-        s = sj[j]
-        cj[j] = c * rc[j] - s * rs[j]
-        sj[j] = s * rc[j] + c * rs[j]
-
-
-@kernel
-def _coefficients(cj, sj, p, harm):
-    """K_drive, K_back, e and de/dtau from the harmonics' cos/sin (as law.mesh_state)."""
-    kd = 0.0
-    kb = 0.0
-    te = 0.0
-    dte = 0.0
-    for j in range(cj.size):
-        c = cj[j]
-        s = sj[j]
-        kd += harm[0, j] * c + harm[1, j] * s
-        kb += harm[2, j] * c + harm[3, j] * s
-        te += harm[4, j] * c + harm[5, j] * s
-        dte += (j + 1.0) * (harm[5, j] * c - harm[4, j] * s)
-    return 1.0 + kd, p[P_BACK_MEAN] + kb, te, p[P_W] * dte
-
-
-@kernel
-def run_free(x, phase, phase0, n_samples, n_steps, h, p, harm, out):
-    """
-    Advance ``x`` by ``n_samples`` samples of ``n_steps`` RK4 steps of size ``h`` each.
-
-    The mesh phase starts at ``phase`` and advances by W h per step (W = p[P_W] >= 0; at 0
-    the coefficients stay those of ``phase``); it is kept in [phase0, phase0 + 2 pi).  The
-    coefficients at the half steps come from rotating every harmonic by j W h / 2 (exact
-    trigonometry again at every sample, so round-off cannot accumulate beyond one sample).
-    A step that ends in another branch is split at its boundary crossings as in
-    :func:`gear_dyn_ros.engine.rk4.run_steps`.  Samples ``[tau, lam, lam', s, F]`` go to
-    ``out``.  Returns the mesh phase at the end.
-    """
-    w = p[P_W]
-    load = p[P_LOAD]
-    two_pi = 2.0 * np.pi
-    acc = np.zeros(S_SIZE)
-    n_harm = harm.shape[1]
-    cj = np.empty(n_harm)
-    sj = np.empty(n_harm)
-    rc = np.empty(n_harm)
-    rs = np.empty(n_harm)
-    for j in range(n_harm):
-        rc[j] = np.cos((j + 1.0) * 0.5 * w * h)
-        rs[j] = np.sin((j + 1.0) * 0.5 * w * h)
-    lam = x[X_LAM]
-    rate = x[X_RATE]
-    s = int(x[X_BRANCH])
-    tau0 = x[X_TAU]
-    for i in range(n_samples):
-        _harmonics_at(phase, cj, sj)
-        kd0, kb0, e0, de0 = _coefficients(cj, sj, p, harm)
-        kd1, kb1, e1, de1 = kd0, kb0, e0, de0
-        kd2, kb2, e2, de2 = kd0, kb0, e0, de0
-        for j in range(n_steps):
-            if w != 0.0:
-                _rotate(cj, sj, rc, rs)
-                kd1, kb1, e1, de1 = _coefficients(cj, sj, p, harm)
-                _rotate(cj, sj, rc, rs)
-                kd2, kb2, e2, de2 = _coefficients(cj, sj, p, harm)
-            k0, damping = _branch_coeffs(s, kd0, kb0, p)
-            k1, _ = _branch_coeffs(s, kd1, kb1, p)
-            k2, _ = _branch_coeffs(s, kd2, kb2, p)
-            nl, nr = rk4_core(lam, rate, h, s, load, damping, k0, e0, de0, k1, e1, de1,
-                              k2, e2, de2)
-            s_end = branch_of(nl - e2)
-            if s_end != s:
-                nl, nr, s_end = _crossing_step(lam, rate, nl, nr, phase + w * h * j, h, s,
-                                               s_end, e0, de0, e2, de2, p, harm, acc, False)
-            lam = nl
-            rate = nr
-            s = s_end
-            kd0, kb0, e0, de0 = kd2, kb2, e2, de2
-        phase += w * h * n_steps
-        if phase >= phase0 + two_pi:
-            phase = phase0 + (phase - phase0) % two_pi
-        stiff, damping = _branch_coeffs(s, kd0, kb0, p)
-        o = out[i]
-        o[O_TAU] = tau0 + (i + 1) * n_steps * h
-        o[O_LAM] = lam
-        o[O_RATE] = rate
-        o[O_BRANCH] = s
-        o[O_FORCE] = stiff * abs(s) * (lam - e0 - s) + damping * (rate - de0)
-    x[X_TAU] = tau0 + n_samples * n_steps * h
-    x[X_LAM] = lam
-    x[X_RATE] = rate
-    x[X_BRANCH] = s
-    return phase
-
-
 class GearSolver:
     """
-    Integrator of eq. (12) for one model, continuous across calls.
+    Integrator of one model family (eq. 12 by default) for one model, continuous across calls.
 
     Parameters
     ----------
-    model : :class:`gear_dyn_ros.core.model.Dimensionless`.
+    model : a model of a registered family (:data:`gear_dyn_ros.engine.models.FAMILIES`;
+        the gear pair: :class:`gear_dyn_ros.core.model.Dimensionless`).
     omega : frequency ratio W = omega_m / omega_n (> 0).
-    samples_per_mesh : samples per mesh period returned by :meth:`step` / :meth:`advance`.
+    samples_per_mesh : samples per mesh period returned by :meth:`step`
+        (:data:`gear_dyn_ros.core.params.SAMPLING`).
     method : 'rk4' (fixed step, event-exact) or 'dopri5' (adaptive reference).
-    y0 : initial (lambda bar, lambda bar'); default the static equilibrium
-        (1 + T_m bar, 0), exact for constant stiffness and no transmission error.
-    options : remaining solver settings of :data:`gear_dyn_ros.core.params.SOLVER`
-        (steps_per_natural_period, min_steps_per_mesh, rtol, atol, poincare_phase).
+    y0 : initial state; default the family's (gear pair: the static equilibrium
+        (1 + T_m bar, 0), exact for constant stiffness and no transmission error).
+    integrator : a validated :class:`gear_dyn_ros.core.settings.IntegratorSettings`, used
+        as is; without it one is built from ``method`` and ``options``.
+    options : integrator settings (steps_per_natural_period, min_steps_per_mesh, rtol,
+        atol) and ``poincare_phase`` (:data:`gear_dyn_ros.core.params.SAMPLING`).
+
+    Engine failures raise :class:`~gear_dyn_ros.core.errors.IntegrationError` naming the cap
+    exceeded and where (W, tau); a non-finite state raises :class:`NonFiniteStateError`
+    (an IntegrationError and a FloatingPointError).  Bad inputs raise ConfigError.
+    Grazing steps finished in their last branch (:data:`~gear_dyn_ros.engine.rk4.
+    MAX_SWITCHES_PER_STEP`) are counted in :attr:`grazing_fallbacks`.
     """
 
-    def __init__(self, model, omega, samples_per_mesh=32, method='rk4', y0=None, **options):
-        settings = {k: s.default for k, s in SOLVER.items()}
-        for key, value in options.items():
-            if key not in SOLVER:
-                raise ConfigError(f'{key}: unknown solver setting; allowed: '
-                                  + ', '.join(SOLVER))
-            settings[key] = SOLVER[key].validate(value)
-        settings['method'] = SOLVER['method'].validate(method)
-        if isinstance(samples_per_mesh, bool) or not isinstance(samples_per_mesh, int) or not (
-                1 <= samples_per_mesh <= 4096):
-            raise ConfigError(f'samples_per_mesh: invalid value {samples_per_mesh!r}; '
-                              'allowed: an integer in [1, 4096]')
-        self.settings = settings
-        self.method = settings['method']
-        self.samples_per_mesh = samples_per_mesh
-        self.phase0 = 2.0 * math.pi * settings['poincare_phase']
+    def __init__(self, model, omega, samples_per_mesh=32, method='rk4', y0=None,
+                 integrator=None, **options):
+        phase = SAMPLING['poincare_phase'].validate(
+            options.pop('poincare_phase', SAMPLING['poincare_phase'].default))
+        if integrator is None:
+            integrator = IntegratorSettings.from_mapping(dict(options, method=method))
+        elif not isinstance(integrator, IntegratorSettings):
+            raise ConfigError(f'integrator: invalid value {integrator!r}; allowed: an '
+                              'IntegratorSettings')
+        elif options:
+            raise ConfigError(f'{sorted(options)[0]}: give the integrator settings either '
+                              'as an IntegratorSettings or as options, not both')
+        self.integrator = integrator
+        self.settings = {**integrator.as_dict(), 'poincare_phase': phase}
+        self.method = integrator.method
+        self.samples_per_mesh = SAMPLING['samples_per_mesh'].validate(samples_per_mesh)
+        self.phase0 = 2.0 * math.pi * phase
+        self.family = family_of(model)
         self.model = model
         self.omega = None
         self._tables = None
+        self._packs = {}
         self._h = None
-        self._credit = 0.0
         self._free_phase = None
-        self.x = np.zeros(X_SIZE)
+        self.grazing_fallbacks = 0
         self.set_omega(omega)
-        lam0, rate0 = (model.static_dte(), 0.0) if y0 is None else y0
-        self.reset(lam0, rate0)
+        packed = self._pack(self.omega)
+        self.n = packed.n
+        self.labels = packed.labels
+        self.x = np.zeros(X_STATE + self.n)
+        self.reset(*(self.family.initial_state(model) if y0 is None else y0))
         self.status = 'running'
         self.message = ''
 
@@ -297,13 +226,13 @@ class GearSolver:
 
     @property
     def y(self):
-        """State (lambda bar, lambda bar')."""
-        return self.x[X_LAM:X_RATE + 1].copy()
+        """State (gear pair: lambda bar, lambda bar')."""
+        return self.x[X_STATE:X_STATE + self.n].copy()
 
     @property
     def contact(self):
-        """Current branch: +1 drive side, 0 separation, -1 backside."""
-        return int(self.x[X_BRANCH])
+        """Current branch label (gear pair: +1 drive side, 0 separation, -1 backside)."""
+        return self.labels[int(self.x[X_BRANCH])]
 
     @property
     def phase_index(self):
@@ -327,19 +256,26 @@ class GearSolver:
         """Dimensionless time between two samples at the current W."""
         return 2.0 * math.pi / (self.omega * self.samples_per_mesh)
 
-    def reset(self, lam, rate, tau=None, phase_index=None, phase=None):
-        """
-        Put the state at (lam, rate); branch from eq. (13); optionally set tau/phase.
+    @property
+    def packed(self):
+        """The model's packed family at the current W (:class:`~.family.Packed`)."""
+        return self._pack(self.omega)
 
-        ``phase_index`` puts the mesh phase on the sample grid, ``phase`` (rad) anywhere
-        (off the grid, as after :meth:`step_free`); give at most one of them.
+    def reset(self, *y, tau=None, phase_index=None, phase=None):
+        """
+        Put the state at ``y`` (gear pair: lam, rate); branch from the indicator.
+
+        Optionally set tau and the phase: ``phase_index`` puts the mesh phase on the sample
+        grid, ``phase`` (rad) anywhere (off the grid, as after :meth:`step_free`); give at
+        most one of them.
         """
         if phase_index is not None and phase is not None:
             raise ConfigError('reset: give at most one of phase_index, phase')
         if phase is not None and not math.isfinite(phase):
             raise ConfigError(f'phase: invalid value {phase!r}; allowed: a finite number')
-        self.x[X_LAM] = lam
-        self.x[X_RATE] = rate
+        if len(y) != self.n:
+            raise ConfigError(f'y0: invalid value {y!r}; allowed: {self.n} numbers')
+        self.x[X_STATE:X_STATE + self.n] = y
         if tau is not None:
             self.x[X_TAU] = tau
         if phase_index is not None:
@@ -347,9 +283,10 @@ class GearSolver:
             self._free_phase = None
         if phase is not None:
             self._free_phase = self._wrap(phase)
-        te = float(self.model.transmission_error(self.phase))
-        self.x[X_BRANCH] = branch_of(lam - te)
-        self._credit = 0.0
+        self._set_branch()
+
+    def _set_branch(self):
+        self.x[X_BRANCH] = self.packed.branch(self.y, self.phase)
 
     def set_omega(self, omega):
         """Change W; the mesh phase and the state stay where they are."""
@@ -363,61 +300,101 @@ class GearSolver:
 
     def set_model(self, model):
         """Change the model coefficients (damping, load, stiffness...) from here on."""
+        family = family_of(model)
+        packed = family.pack(model, self.omega)
+        if packed.n != self.n or packed.labels != self.labels:
+            raise ConfigError(f'model: a {type(model).__name__} has another state or '
+                              'branches than the current model; allowed: a model of the '
+                              'same family')
+        self.family = family
         self.model = model
+        self._packs = {self.omega: packed}
         self._tables = None
         self._h = None
-        te = float(model.transmission_error(self.phase))
-        self.x[X_BRANCH] = branch_of(self.x[X_LAM] - te)
+        self._set_branch()
 
     def _wrap(self, phase):
         """Return ``phase`` in [phase0, phase0 + 2 pi)."""
         return self.phase0 + (float(phase) - self.phase0) % (2.0 * math.pi)
 
+    def _pack(self, omega, allow_zero=False):
+        """Return the packed family at ``omega`` (kept for the last few W)."""
+        packed = self._packs.get(omega)
+        if packed is None:
+            packed = self.family.pack(self.model, omega, allow_zero)
+            if len(self._packs) >= 8:
+                self._packs.clear()
+            self._packs[omega] = packed
+        return packed
+
     # -- kernels ------------------------------------------------------------------------
     def _rk4_tables(self):
         if self._tables is None:
             n, sub = steps_per_mesh(self.omega, self.samples_per_mesh,
-                                    self.settings['steps_per_natural_period'],
-                                    self.settings['min_steps_per_mesh'])
+                                    self.integrator.steps_per_natural_period,
+                                    self.integrator.min_steps_per_mesh)
             if n * sub > MAX_STEPS_PER_MESH:
                 raise ConfigError(f'omega: {self.omega!r} needs {n * sub} RK4 steps per mesh '
                                   f'period (limit {MAX_STEPS_PER_MESH}); use a larger W')
-            p = self.model.kernel_params(self.omega)
-            harm = self.model.harmonics()
-            maps, grid = rk4.build_step_maps(n, sub, self.phase0, p, harm)
-            self._tables = (n, sub, maps, grid, p, harm)
+            fam = self.packed.kernel_args
+            maps, grid = rk4.build_step_maps(n, sub, self.phase0, self.omega, *fam)
+            self._tables = (n, sub, maps, grid, fam)
         return self._tables
 
-    def _run(self, n_samples, store, poincare, acc, record):
-        """Advance n_samples sample intervals; fills the given buffers."""
-        out = np.empty((n_samples if store else 0, O_SIZE))
-        if n_samples == 0:
-            return out, 0
+    def _check(self, x, status, acc, omega):
+        """Count grazing fallbacks; raise IntegrationError for a failed kernel run."""
+        self.grazing_fallbacks += int(acc[S_GRAZING])
+        what = None
+        if status == LOCATE_CAP:
+            what = (f'crossing search: {MAX_LOCATE_ITERATIONS} Illinois iterations did not '
+                    'converge')
+        elif status == DOPRI_CAP:
+            what = (f'dopri5: {MAX_DOPRI_STEPS} step attempts in one sample interval (the '
+                    'step size collapsed)')
+        elif status != OK and status != NONFINITE:
+            what = f'kernel status {status}'
+        if what is not None:
+            self.status = 'failed'
+            self.message = f'{what} at W = {float(omega)!r}, tau = {float(x[X_TAU])!r}'
+            raise IntegrationError(self.message)
+        if status == NONFINITE or not np.all(np.isfinite(x)):
+            self.status = 'failed'
+            self.message = f'state became non-finite at tau = {float(x[X_TAU])!r}'
+            raise NonFiniteStateError(self.message)
+
+    def _off_grid(self):
         if self._free_phase is not None:
             raise ConfigError(f'step: the mesh phase {self._free_phase!r} is off the sample '
                               'grid (after step_free); call align first')
+
+    def _empty(self, omega):
+        return Samples.from_block(np.empty((0, O_STATE + self.n)), float(omega), self.labels)
+
+    def _run(self, n_samples, store, poincare, acc, record):
+        """Advance n_samples sample intervals; fills the given buffers."""
+        out = np.empty((n_samples if store else 0, O_STATE + self.n))
+        if n_samples == 0:
+            return out, 0
+        self._off_grid()
         if self.method == 'rk4':
-            n, sub, maps, grid, p, harm = self._rk4_tables()
+            n, sub, maps, grid, fam = self._rk4_tables()
             per = n // self.samples_per_mesh
             self.x[X_INDEX] *= per
             stride = per if store else 0
             try:
-                _, n_p = rk4.run_steps(self.x, n_samples * per, maps, grid, sub, p, harm,
-                                       self.phase0, stride, out, poincare, acc, record)
+                _, n_p, status = rk4.run_steps(self.x, n_samples * per, maps, grid, sub,
+                                               self.omega, *fam, self.phase0, stride, out,
+                                               poincare, acc, record)
             finally:
                 self.x[X_INDEX] = round(self.x[X_INDEX] / per)
         else:
-            p = self.model.kernel_params(self.omega)
-            harm = self.model.harmonics()
+            fam = self.packed.kernel_args
             h0 = self._h or self.sample_interval / 4.0
-            buf = out if store else np.empty((n_samples, O_SIZE))
-            _, n_p, self._h = dopri.run_samples(
-                self.x, n_samples, self.samples_per_mesh, self.phase0, p, harm,
-                self.settings['rtol'], self.settings['atol'], h0, buf, poincare, acc, record)
-        if not np.all(np.isfinite(self.x)):
-            self.status = 'failed'
-            self.message = f'state became non-finite at tau = {self.x[X_TAU]!r}'
-            raise FloatingPointError(self.message)
+            buf = out if store else np.empty((n_samples, O_STATE + self.n))
+            _, n_p, self._h, status = dopri.run_samples(
+                self.x, n_samples, self.samples_per_mesh, self.phase0, self.omega, *fam,
+                self.integrator.rtol, self.integrator.atol, h0, buf, poincare, acc, record)
+        self._check(self.x, status, acc, self.omega)
         return out, n_p
 
     # -- public stepping API ------------------------------------------------------------
@@ -428,29 +405,64 @@ class GearSolver:
         n = n_samples if n_samples is not None else n_mesh * self.samples_per_mesh
         if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
             raise ConfigError(f'step: invalid count {n!r}; allowed: an integer >= 0')
-        out, _ = self._run(int(n), True, np.empty((0, 2)), new_stats(), False)
-        return Samples.from_block(out, self.omega)
+        out, _ = self._run(int(n), True, np.empty((0, self.n)), self._new_stats(), False)
+        return Samples.from_block(out, self.omega, self.labels)
 
     def skip(self, n_mesh):
         """Advance ``n_mesh`` mesh periods without storing anything (transients)."""
-        self._run(int(n_mesh) * self.samples_per_mesh, False, np.empty((0, 2)), new_stats(),
-                  False)
+        self._run(int(n_mesh) * self.samples_per_mesh, False, np.empty((0, self.n)),
+                  self._new_stats(), False)
 
     def record(self, n_mesh, samples=False):
         """
         Advance ``n_mesh`` mesh periods recording Poincare points and statistics.
 
-        Returns ``(poincare, stats, samples)``: an (n_mesh, 2) array of (lambda bar,
-        lambda bar') at the Poincare phase, a :class:`Stats`, and the :class:`Samples`
-        when ``samples`` (else None).  Start on the Poincare phase for n_mesh points.
+        Returns ``(poincare, stats, samples)``: an (n_mesh, n) array of states (gear pair:
+        lambda bar, lambda bar') at the Poincare phase, a :class:`Stats`, and the
+        :class:`Samples` when ``samples`` (else None).  Start on the Poincare phase for
+        n_mesh points.
         """
-        poincare = np.full((int(n_mesh), 2), np.nan)
-        acc = new_stats()
+        poincare = np.full((int(n_mesh), self.n), np.nan)
+        acc = self._new_stats()
         out, n_p = self._run(int(n_mesh) * self.samples_per_mesh, samples, poincare, acc,
                              True)
-        stats = Stats.from_accumulator(acc)
-        return poincare[:n_p], stats, (Samples.from_block(out, self.omega) if samples
-                                       else None)
+        stats = Stats.from_accumulator(acc, self.labels)
+        return poincare[:n_p], stats, (Samples.from_block(out, self.omega, self.labels)
+                                       if samples else None)
+
+    def monodromy(self, n_mesh=1):
+        """
+        Advance ``n_mesh`` mesh periods as :meth:`skip` does and return the Jacobian.
+
+        Returns d x_end / d x_start (n x n) of the RK4 map over these periods, integrated as
+        the variational equation with the same steps and event-located crossings
+        (:mod:`gear_dyn_ros.engine.variational`: at a crossing the Jacobian gets the
+        saltation matrix, the identity where the vector field is continuous there).  The
+        state afterwards is the one :meth:`skip` would give.  From the Poincare phase and
+        n_mesh = 1 this is the monodromy matrix (its eigenvalues: the Floquet multipliers
+        of a periodic response).  RK4 only.
+        """
+        if isinstance(n_mesh, bool) or not isinstance(n_mesh, (int, np.integer)) or n_mesh < 0:
+            raise ConfigError(f'monodromy: invalid count {n_mesh!r}; allowed: an integer >= 0')
+        if self.method != 'rk4':
+            raise ConfigError(f'monodromy: method {self.method!r}; allowed: rk4 (the '
+                              'variational equation uses the RK4 step maps)')
+        self._off_grid()
+        jac = np.eye(self.n)
+        n, sub, maps, grid, fam = self._rk4_tables()
+        per = n // self.samples_per_mesh
+        acc = self._new_stats()
+        self.x[X_INDEX] *= per
+        try:
+            status = run_jacobian(self.x, jac, int(n_mesh) * n, maps, grid, sub, self.omega,
+                                  *fam, self.phase0, acc)
+        finally:
+            self.x[X_INDEX] = round(self.x[X_INDEX] / per)
+        self._check(self.x, status, acc, self.omega)
+        return jac
+
+    def _new_stats(self):
+        return new_stats(len(self.labels))
 
     @property
     def tables_ready(self):
@@ -463,21 +475,20 @@ class GearSolver:
 
         The same RK4 steps as the tables of :func:`steps_per_mesh` hold (size 2 pi /
         (W n_macro substeps)), integrated with coefficients evaluated at each step by
-        :func:`run_free` (the results agree with :meth:`step` to round-off).  Building a
-        table costs about two mesh periods of these steps, so this is the cheaper way for
-        a few samples at a W that is about to change (a speed ramp).  Always RK4.
+        :func:`~gear_dyn_ros.engine.free.run_free` (the results agree with :meth:`step`
+        to round-off).  Building a table costs about two mesh periods of these steps, so
+        this is the cheaper way for a few samples at a W that is about to change (a speed
+        ramp).  Always RK4.
         """
         if isinstance(n_samples, bool) or not isinstance(n_samples, (int, np.integer)) or (
                 n_samples < 0):
             raise ConfigError(f'step: invalid count {n_samples!r}; allowed: an integer >= 0')
-        if self._free_phase is not None:
-            raise ConfigError(f'step: the mesh phase {self._free_phase!r} is off the sample '
-                              'grid (after step_free); call align first')
+        self._off_grid()
         if n_samples == 0:
-            return Samples.from_block(np.empty((0, O_SIZE)), self.omega)
+            return self._empty(self.omega)
         n, sub = steps_per_mesh(self.omega, self.samples_per_mesh,
-                                self.settings['steps_per_natural_period'],
-                                self.settings['min_steps_per_mesh'])
+                                self.integrator.steps_per_natural_period,
+                                self.integrator.min_steps_per_mesh)
         per = n * sub // self.samples_per_mesh
         h = 2.0 * math.pi / (self.omega * n * sub)
         index = self.phase_index
@@ -495,8 +506,8 @@ class GearSolver:
         ``min_steps_per_mesh`` per mesh period, as in :func:`steps_per_mesh`.  Returns
         ``(n_steps, h)`` with n_steps * h = interval.
         """
-        per = max(self.settings['steps_per_natural_period'],
-                  self.settings['min_steps_per_mesh'] * omega)
+        per = max(self.integrator.steps_per_natural_period,
+                  self.integrator.min_steps_per_mesh * omega)
         n = max(1, math.ceil(interval * per / (2.0 * math.pi) * (1.0 - 1e-12)))
         return n, interval / n
 
@@ -507,19 +518,16 @@ class GearSolver:
                 raise ConfigError(f'{name}: invalid value {v!r}; allowed: a finite number >= 0')
 
     def _run_free(self, n_samples, n_steps, h, omega):
-        """Run :func:`run_free` from the current phase; returns the samples."""
-        out = np.empty((n_samples, O_SIZE))
-        p = self.model.kernel_params(omega, allow_zero=True)
-        harm = self.model.harmonics()
+        """Run :func:`~gear_dyn_ros.engine.free.run_free` from the current phase."""
+        out = np.empty((n_samples, O_STATE + self.n))
+        fam = self._pack(omega, allow_zero=True).kernel_args
         x = self.x.copy()
-        phase = run_free(x, float(self.phase), self.phase0, n_samples, n_steps, h, p, harm,
-                         out)
-        if not np.all(np.isfinite(x)):
-            self.status = 'failed'
-            self.message = f'state became non-finite at tau = {x[X_TAU]!r}'
-            raise FloatingPointError(self.message)
+        acc = self._new_stats()
+        phase, status = run_free(x, float(self.phase), self.phase0, n_samples, n_steps, h,
+                                 float(omega), *fam, out, acc)
+        self._check(x, status, acc, omega)
         self.x[:] = x
-        return Samples.from_block(out, float(omega)), phase
+        return Samples.from_block(out, float(omega), self.labels), phase
 
     def step_free(self, n_samples, interval, omega):
         """
@@ -535,7 +543,7 @@ class GearSolver:
                 n_samples < 0):
             raise ConfigError(f'step: invalid count {n_samples!r}; allowed: an integer >= 0')
         if n_samples == 0 or interval == 0:
-            return Samples.from_block(np.empty((0, O_SIZE)), float(omega))
+            return self._empty(omega)
         n_steps, h = self.free_step(interval, omega)
         samples, phase = self._run_free(int(n_samples), n_steps, h, omega)
         self._free_phase = phase
@@ -559,13 +567,13 @@ class GearSolver:
         """
         self._check_free(omega)
         if self._free_phase is None:
-            return Samples.from_block(np.empty((0, O_SIZE)), float(omega))
+            return self._empty(omega)
         if not omega > 0:
             raise ConfigError('omega: invalid value 0.0; allowed: > 0 (a stopped mesh never '
                               'reaches the grid)')
         k, duration = self._next_grid(omega)
         if duration == 0.0:
-            samples = Samples.from_block(np.empty((0, O_SIZE)), float(omega))
+            samples = self._empty(omega)
         else:
             n_steps, h = self.free_step(duration, omega)
             samples, _ = self._run_free(1, n_steps, h, omega)
@@ -587,17 +595,3 @@ class GearSolver:
             return int(nearest), 0.0
         k = math.floor(offset) + 1
         return k, (k - offset) * width / omega
-
-    def advance(self, duration):
-        """
-        Advance by a dimensionless duration; returns the whole samples that fit.
-
-        The fraction of a sample interval left over is carried to the next call, so
-        successive calls tile time with no gap and no overlap.
-        """
-        if not (math.isfinite(duration) and duration >= 0):
-            raise ConfigError(f'duration: invalid value {duration!r}; allowed: >= 0')
-        self._credit += duration
-        n = int(math.floor(self._credit / self.sample_interval + 1e-9))
-        self._credit = max(0.0, self._credit - n * self.sample_interval)
-        return self.step(n_samples=n)

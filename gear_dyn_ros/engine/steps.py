@@ -1,89 +1,154 @@
 """
-Single integration steps of eq. (12) inside one contact branch.
+Single integration steps inside one branch: classical RK4 and Dormand-Prince 5(4).
 
-Classical RK4 and Dormand-Prince 5(4), shared by the fixed-step and the adaptive kernels and by the
-crossing search (:mod:`gear_dyn_ros.engine.events`).
+Both act on a block Y (n x M, the last column the state; see
+:mod:`gear_dyn_ros.engine.law`) and are shared by the fixed-step, the adaptive, the
+time-regime and the variational kernels and by the crossing search
+(:mod:`gear_dyn_ros.engine.events`).  Inside one branch the equation is affine, so one
+RK4 step applied to the block [J | x] gives [M J | M x + q] with (M, q) the step's affine
+map: the same function tabulates the maps, steps the state and carries the Jacobian.
+
+DOPRI5's tableau is data, as in scipy's ``integrate/_ivp/rk.py``: :data:`DOPRI_A`,
+:data:`DOPRI_B`, :data:`DOPRI_C`, :data:`DOPRI_E`; the seventh stage is the derivative at
+the new point (first same as last), so row 6 of A is B.
 """
 
+import numpy as np
+
 from .jit import kernel
-from .law import _branch_coeffs, acceleration, mesh_state, P_LOAD, P_W
+from .law import B_DOPRI, eval_block, M_N, step_base, V_END, V_MID, V_STAGE, V_START, V_VEC
 
-A21 = 1.0 / 5.0
-A31, A32 = 3.0 / 40.0, 9.0 / 40.0
-A41, A42, A43 = 44.0 / 45.0, -56.0 / 15.0, 32.0 / 9.0
-A51, A52, A53, A54 = 19372.0 / 6561.0, -25360.0 / 2187.0, 64448.0 / 6561.0, -212.0 / 729.0
-A61, A62, A63 = 9017.0 / 3168.0, -355.0 / 33.0, 46732.0 / 5247.0
-A64, A65 = 49.0 / 176.0, -5103.0 / 18656.0
-B1, B3, B4 = 35.0 / 384.0, 500.0 / 1113.0, 125.0 / 192.0
-B5, B6 = -2187.0 / 6784.0, 11.0 / 84.0
-E1, E3, E4 = 71.0 / 57600.0, -71.0 / 16695.0, 71.0 / 1920.0
-E5, E6, E7 = -17253.0 / 339200.0, 22.0 / 525.0, -1.0 / 40.0
-C2, C3, C4, C5 = 0.2, 0.3, 0.8, 8.0 / 9.0
+DOPRI_C = np.array([0.0, 1.0 / 5.0, 3.0 / 10.0, 4.0 / 5.0, 8.0 / 9.0, 1.0, 1.0])
+DOPRI_A = np.array([
+    [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    [1.0 / 5.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    [3.0 / 40.0, 9.0 / 40.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    [44.0 / 45.0, -56.0 / 15.0, 32.0 / 9.0, 0.0, 0.0, 0.0, 0.0],
+    [19372.0 / 6561.0, -25360.0 / 2187.0, 64448.0 / 6561.0, -212.0 / 729.0, 0.0, 0.0, 0.0],
+    [9017.0 / 3168.0, -355.0 / 33.0, 46732.0 / 5247.0, 49.0 / 176.0, -5103.0 / 18656.0, 0.0,
+     0.0],
+    [35.0 / 384.0, 0.0, 500.0 / 1113.0, 125.0 / 192.0, -2187.0 / 6784.0, 11.0 / 84.0, 0.0],
+])
+DOPRI_B = DOPRI_A[6].copy()
+#: Error estimate: 5th-order minus embedded 4th-order weights.
+DOPRI_E = np.array([71.0 / 57600.0, 0.0, -71.0 / 16695.0, 71.0 / 1920.0, -17253.0 / 339200.0,
+                    22.0 / 525.0, -1.0 / 40.0])
+DOPRI_STAGES = 7
+#: The stage at the step's end (C = 1); the last stage reuses its coefficients.
+DOPRI_END = 5
 
 
-@kernel
-def rk4_core(lam, rate, dt, s, load, damping, k0, e0, de0, k1, e1, de1, k2, e2, de2):
+@kernel(refcount=False)
+def rk4_state2(src, dst, dt, base, vals, s0, s1, s2):
     """
-    Take one classical RK4 step in branch ``s``.
+    :func:`rk4_block` for n = 2, state column only, in scalars (the same arithmetic).
 
-    The coefficients are given at the start (0), midpoint (1) and end (2) of the step.
+    Callers on hot paths call it directly: a call of the general :func:`rk4_block` costs
+    more than this whole step.
     """
-    a1 = acceleration(lam, rate, s, k0, e0, de0, load, damping)
-    l2 = lam + 0.5 * dt * rate
-    r2 = rate + 0.5 * dt * a1
-    a2 = acceleration(l2, r2, s, k1, e1, de1, load, damping)
-    l3 = lam + 0.5 * dt * r2
-    r3 = rate + 0.5 * dt * a2
-    a3 = acceleration(l3, r3, s, k1, e1, de1, load, damping)
-    l4 = lam + dt * r3
-    r4 = rate + dt * a3
-    a4 = acceleration(l4, r4, s, k2, e2, de2, load, damping)
-    new_lam = lam + dt / 6.0 * (rate + 2.0 * r2 + 2.0 * r3 + r4)
-    new_rate = rate + dt / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
-    return new_lam, new_rate
+    c = src.shape[1] - 1
+    x0 = src[0, c]
+    x1 = src[1, c]
+    r = base
+    a = 0.5 * dt
+    k10 = vals[s0, r] * x0 + vals[s0, r + 1] * x1 + vals[s0, r + 2]
+    k11 = vals[s0, r + 3] * x0 + vals[s0, r + 4] * x1 + vals[s0, r + 5]
+    y0 = x0 + a * k10
+    y1 = x1 + a * k11
+    k20 = vals[s1, r] * y0 + vals[s1, r + 1] * y1 + vals[s1, r + 2]
+    k21 = vals[s1, r + 3] * y0 + vals[s1, r + 4] * y1 + vals[s1, r + 5]
+    y0 = x0 + a * k20
+    y1 = x1 + a * k21
+    k30 = vals[s1, r] * y0 + vals[s1, r + 1] * y1 + vals[s1, r + 2]
+    k31 = vals[s1, r + 3] * y0 + vals[s1, r + 4] * y1 + vals[s1, r + 5]
+    y0 = x0 + dt * k30
+    y1 = x1 + dt * k31
+    k40 = vals[s2, r] * y0 + vals[s2, r + 1] * y1 + vals[s2, r + 2]
+    k41 = vals[s2, r + 3] * y0 + vals[s2, r + 4] * y1 + vals[s2, r + 5]
+    dst[0, c] = x0 + dt / 6.0 * (k10 + 2.0 * k20 + 2.0 * k30 + k40)
+    dst[1, c] = x1 + dt / 6.0 * (k11 + 2.0 * k21 + 2.0 * k31 + k41)
 
 
-@kernel
-def rk4_free(lam, rate, phase, dt, s, p, harm):
-    """RK4 step of size ``dt`` from mesh phase ``phase``, coefficients evaluated exactly."""
-    w = p[P_W]
-    kd0, kb0, e0, de0 = mesh_state(phase, p, harm)
-    kd1, kb1, e1, de1 = mesh_state(phase + 0.5 * w * dt, p, harm)
-    kd2, kb2, e2, de2 = mesh_state(phase + w * dt, p, harm)
-    k0, damping = _branch_coeffs(s, kd0, kb0, p)
-    k1, _ = _branch_coeffs(s, kd1, kb1, p)
-    k2, _ = _branch_coeffs(s, kd2, kb2, p)
-    return rk4_core(lam, rate, dt, s, p[P_LOAD], damping,
-                    k0, e0, de0, k1, e1, de1, k2, e2, de2)
+@kernel(refcount=False)
+def rk4_block(src, dst, m, dt, base, vals, s0, s1, s2, blk):
+    """
+    One classical RK4 step of size dt on the last ``m`` columns of ``src`` into ``dst``.
+
+    The coefficients [A_k | b_k] (block at row ``base``) are read from vals[s0], vals[s1],
+    vals[s2] (start, midpoint, end of the step); only the last column gets b_k.  Stage
+    k_s = A (y + a_s dt k_(s-1)) + b, a = 0, 1/2, 1/2, 1, goes to block s of ``blk``;
+    ``dst`` may be ``src``.
+    """
+    n, cols = src.shape
+    for c in range(cols - m, cols):
+        aff = 1.0 if c == cols - 1 else 0.0
+        for s in range(4):
+            slot = s0 if s == 0 else (s2 if s == 3 else s1)
+            a = 0.0 if s == 0 else (dt if s == 3 else 0.5 * dt)
+            for i in range(n):
+                row = base + i * (n + 1)
+                acc = vals[slot, row] * (src[0, c] + a * blk[s - 1, 0, c] if s else src[0, c])
+                for j in range(1, n):
+                    acc += vals[slot, row + j] * (src[j, c] + a * blk[s - 1, j, c] if s
+                                                  else src[j, c])
+                blk[s, i, c] = acc + aff * vals[slot, row + n]
+        for i in range(n):
+            dst[i, c] = src[i, c] + dt / 6.0 * (blk[0, i, c] + 2.0 * blk[1, i, c]
+                                                + 2.0 * blk[2, i, c] + blk[3, i, c])
 
 
-@kernel
-def _rhs(phase, lam, rate, s, p, harm):
-    kd, kb, te, dte = mesh_state(phase, p, harm)
-    stiff, damping = _branch_coeffs(s, kd, kb, p)
-    return rate, acceleration(lam, rate, s, stiff, te, dte, p[P_LOAD], damping)
+@kernel(refcount=False)
+def rk4_at(src, dst, m, phase, dt, branch, w, coef, meta, vals, blk, have_start):
+    """
+    RK4 step of size dt from mesh phase ``phase`` in ``branch``, coefficients exact.
+
+    Evaluates the step block at the start (unless ``have_start``: vals[V_START] already
+    holds it), midpoint and end (start and end with the indicator rows).
+    """
+    if not have_start:
+        eval_block(phase, branch, True, coef, meta, vals, V_START)
+    eval_block(phase + 0.5 * w * dt, branch, False, coef, meta, vals, V_MID)
+    eval_block(phase + w * dt, branch, True, coef, meta, vals, V_END)
+    n = meta[M_N]
+    if n == 2 and m == 1:
+        rk4_state2(src, dst, dt, step_base(branch, n), vals, V_START, V_MID, V_END)
+    else:
+        rk4_block(src, dst, m, dt, step_base(branch, n), vals, V_START, V_MID, V_END, blk)
 
 
-@kernel
-def dopri_step(lam, rate, phase, h, s, p, harm):
-    """One Dormand-Prince step in branch s: 5th-order state and the 4th-order error."""
-    w = p[P_W]
-    k1l, k1r = _rhs(phase, lam, rate, s, p, harm)
-    k2l, k2r = _rhs(phase + C2 * w * h, lam + h * A21 * k1l, rate + h * A21 * k1r, s, p, harm)
-    k3l, k3r = _rhs(phase + C3 * w * h, lam + h * (A31 * k1l + A32 * k2l),
-                    rate + h * (A31 * k1r + A32 * k2r), s, p, harm)
-    k4l, k4r = _rhs(phase + C4 * w * h, lam + h * (A41 * k1l + A42 * k2l + A43 * k3l),
-                    rate + h * (A41 * k1r + A42 * k2r + A43 * k3r), s, p, harm)
-    k5l, k5r = _rhs(phase + C5 * w * h,
-                    lam + h * (A51 * k1l + A52 * k2l + A53 * k3l + A54 * k4l),
-                    rate + h * (A51 * k1r + A52 * k2r + A53 * k3r + A54 * k4r), s, p, harm)
-    k6l, k6r = _rhs(phase + w * h,
-                    lam + h * (A61 * k1l + A62 * k2l + A63 * k3l + A64 * k4l + A65 * k5l),
-                    rate + h * (A61 * k1r + A62 * k2r + A63 * k3r + A64 * k4r + A65 * k5r),
-                    s, p, harm)
-    nl = lam + h * (B1 * k1l + B3 * k3l + B4 * k4l + B5 * k5l + B6 * k6l)
-    nr = rate + h * (B1 * k1r + B3 * k3r + B4 * k4r + B5 * k5r + B6 * k6r)
-    k7l, k7r = _rhs(phase + w * h, nl, nr, s, p, harm)
-    el = h * (E1 * k1l + E3 * k3l + E4 * k4l + E5 * k5l + E6 * k6l + E7 * k7l)
-    er = h * (E1 * k1r + E3 * k3r + E4 * k4r + E5 * k5r + E6 * k6r + E7 * k7r)
-    return nl, nr, el, er
+@kernel(refcount=False)
+def dopri_step(src, dst, phase, h, branch, w, coef, meta, vals, blk):
+    """
+    One Dormand-Prince step of the state column in ``branch``: 5th order into ``dst``.
+
+    vals[V_VEC] receives the local error estimate h * sum_j E_j k_j.  Stage s reads its
+    coefficients from vals[V_STAGE + s]; stages 5 and 6 share the end phase (evaluated
+    once).  Stages 0 and 5 include the indicator rows, so vals[V_STAGE] and
+    vals[V_STAGE + 5] hold h at the step's start and end.
+    """
+    n, cols = src.shape
+    c = cols - 1
+    y = blk[B_DOPRI]
+    base = step_base(branch, n)
+    for s in range(DOPRI_STAGES):
+        for i in range(n):
+            acc = 0.0
+            for j in range(s):
+                acc += DOPRI_A[s, j] * blk[j, i, c]
+            y[i, c] = src[i, c] + h * acc
+        slot = V_STAGE + min(s, DOPRI_END)
+        if s <= DOPRI_END:
+            eval_block(phase + DOPRI_C[s] * w * h, branch, s == 0 or s == DOPRI_END, coef,
+                       meta, vals, slot)
+        for i in range(n):
+            row = base + i * (n + 1)
+            acc = vals[slot, row] * y[0, c]
+            for j in range(1, n):
+                acc += vals[slot, row + j] * y[j, c]
+            blk[s, i, c] = acc + vals[slot, row + n]
+    for i in range(n):
+        dst[i, c] = y[i, c]
+        acc = 0.0
+        for s in range(DOPRI_STAGES):
+            acc += DOPRI_E[s] * blk[s, i, c]
+        vals[V_VEC, i] = h * acc
