@@ -4,7 +4,8 @@ sim_node benchmark: real-time CPU cost and flat-out real-time factor, while reco
 Run after ``scripts/run.sh`` has built the venv and the colcon workspace:
 ``.venv/bin/python benchmark/bench_node.py``.  Starts sim_node (the colcon-installed
 executable) at 15,000 rpm pinion speed (3000 Hz mesh frequency with 12 teeth), 32 samples
-per mesh period, recording a bag, with this process subscribed to all three streams; then
+per mesh period, recording a bag, with this process subscribed to ~/samples, ~/poincare and
+~/summary; then
 
 1. at real_time_factor 1.0: the node's CPU use (user + system time from /proc over the
    window) and the achieved real-time factor (simulated / wall time from /clock);
@@ -20,10 +21,11 @@ import time
 
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 
+from geometry_msgs.msg import PointStamped  # noqa: E402
 import rclpy  # noqa: E402
 from rclpy.qos import qos_profile_sensor_data  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
-from std_msgs.msg import Float64MultiArray  # noqa: E402
+from sensor_msgs.msg import JointState, PointCloud2  # noqa: E402
 
 from gear_dyn_ros.ros.processes import NodeProcess  # noqa: E402
 
@@ -44,8 +46,9 @@ def measure(prefix, rtf, seconds, bag):
     clock = []
     received = [0]
     node.create_subscription(Clock, '/clock', clock.append, 10)
-    for topic in ('dte', 'contact_state', 'mesh_force'):
-        node.create_subscription(Float64MultiArray, f'/gear_dyn_sim/{topic}',
+    for topic, kind in (('samples', PointCloud2), ('poincare', PointStamped),
+                        ('summary', JointState)):
+        node.create_subscription(kind, f'/gear_dyn_sim/{topic}',
                                  lambda m: received.__setitem__(0, received[0] + 1),
                                  qos_profile_sensor_data)
     try:

@@ -16,7 +16,13 @@
     timer_period: 0.01             # s of wall time
     fast_chunk: 0.2                # s simulated per tick at real_time_factor 0.0
     publish_clock: true
+    poincare_rate: 100.0           # Hz of wall time: points on ~/poincare (0.0: none)
+    drive:
+      topic: ''                    # sensor_msgs/JointState driving the pinion; '' for none
+      joint: ''                    # joint of drive.topic (velocity rad/s, effort N m); '': first
     record:
-      path: ''                     # MCAP bag to write; empty: no recording
+      path: ''                     # bag to write; empty: no recording
+      format: mcap                 # mcap: one .mcap file; rosbag2: a bag directory
+      compression: none            # none or zstd (MCAP chunk compression)
       overwrite: false             # true: replace an existing bag at path
       flush_period: 1.0            # s of wall time between chunk flushes

@@ -7,6 +7,16 @@ their arguments; :class:`LaunchPlan` turns the recorded description into what th
 system would run: the environment it sets and, per ``Node``, the command line launch_ros
 builds (``EXE ARGS --ros-args -r __node:=NAME -r __ns:=NS --params-file FILE ...``).
 Anything the stand-ins cannot carry out faithfully raises instead of being skipped.
+
+What is carried out: ``DeclareLaunchArgument`` (default values, overridden by the
+``arguments`` given to :func:`describe` as ``ros2 launch ... NAME:=VALUE`` would; an argument
+that is not declared is refused, as launch does), ``LaunchConfiguration`` (its value, also
+through ``.perform(context)``), ``TextSubstitution``, ``PathJoinSubstitution``,
+``FindPackageShare``, ``SetEnvironmentVariable``, ``OpaqueFunction`` (called with a context
+whose ``launch_configurations`` are the arguments' values; the actions it returns are
+planned like the others) and ``Node`` with the keywords in :data:`NODE_HONOURED`.  What is
+not: conditions, event handlers, includes, groups, composable nodes, and launch_ros's
+YAML-typing of substituted parameter values (a dict value stays the string given).
 """
 
 import os
@@ -58,6 +68,20 @@ class LaunchDescription(Recorded):
         return list(self.arg('initial_entities') or [])
 
 
+class OpaqueFunction(Recorded):
+    """Stand-in of ``launch.actions.OpaqueFunction``."""
+
+    POSITIONAL = ('function',)
+
+
+class LaunchContext:
+    """The part of ``launch.LaunchContext`` an OpaqueFunction reads: the configurations."""
+
+    def __init__(self, plan):
+        self.plan = plan
+        self.launch_configurations = dict(plan.values)
+
+
 class SetEnvironmentVariable(Recorded):
     """Stand-in of ``launch.actions.SetEnvironmentVariable``."""
 
@@ -74,6 +98,10 @@ class LaunchConfiguration(Recorded):
     """Stand-in of ``launch.substitutions.LaunchConfiguration``."""
 
     POSITIONAL = ('variable_name', 'default')
+
+    def perform(self, context):
+        """Return the configuration's value, as launch does inside an OpaqueFunction."""
+        return context.plan.text(self)
 
 
 class TextSubstitution(Recorded):
@@ -122,7 +150,8 @@ def standin_modules(share_prefix, calls):
     contents = {
         'launch': {'LaunchDescription': LaunchDescription},
         'launch.actions': {'SetEnvironmentVariable': SetEnvironmentVariable,
-                           'DeclareLaunchArgument': DeclareLaunchArgument},
+                           'DeclareLaunchArgument': DeclareLaunchArgument,
+                           'OpaqueFunction': OpaqueFunction},
         'launch.substitutions': {'LaunchConfiguration': LaunchConfiguration,
                                  'TextSubstitution': TextSubstitution,
                                  'PathJoinSubstitution': PathJoinSubstitution},
@@ -144,12 +173,13 @@ def standin_modules(share_prefix, calls):
     return modules
 
 
-def describe(launch_file, share_prefix):
+def describe(launch_file, share_prefix, arguments=None):
     """
     Execute ``generate_launch_description()`` of ``launch_file`` with the stand-ins.
 
-    The stand-in modules replace any real ones in :data:`sys.modules` only during the call.
-    Returns a :class:`LaunchPlan`.
+    ``arguments``: launch arguments by name, as given on the command line.  The stand-in
+    modules replace any real ones in :data:`sys.modules` only during the call (and while
+    the plan runs the description's OpaqueFunctions).  Returns a :class:`LaunchPlan`.
     """
     calls = []
     modules = standin_modules(share_prefix, calls)
@@ -158,14 +188,14 @@ def describe(launch_file, share_prefix):
     try:
         namespace = runpy.run_path(str(launch_file), run_name='launch_file')
         description = namespace['generate_launch_description']()
+        assert isinstance(description, LaunchDescription), description
+        return LaunchPlan(description, share_prefix, calls, arguments)
     finally:
         for name in modules:
             if name in saved:
                 sys.modules[name] = saved[name]
             else:
                 sys.modules.pop(name, None)
-    assert isinstance(description, LaunchDescription), description
-    return LaunchPlan(description, share_prefix, calls)
 
 
 def _flatten(params, prefix=''):
@@ -181,16 +211,36 @@ def _flatten(params, prefix=''):
 class LaunchPlan:
     """What the launch system would do with a recorded description."""
 
-    def __init__(self, description, share_prefix, package_lookups):
+    def __init__(self, description, share_prefix, package_lookups, given=None):
         self.description = description
         self.share_prefix = Path(share_prefix)
         self.package_lookups = package_lookups
         self.arguments = {}
+        self.given = dict(given or {})
         self.env = {}
         self.nodes = []
-        for action in description.entities:
+        declared = [a for a in description.entities if isinstance(a, DeclareLaunchArgument)]
+        unknown = set(self.given) - {self.text(a.arg('name')) for a in declared}
+        if unknown:
+            raise LookupError(f'launch arguments not declared: {sorted(unknown)}')
+        self.plan_actions(description.entities)
+
+    @property
+    def values(self):
+        """Return the value of every declared argument (given, else its default)."""
+        return {name: self.text(LaunchConfiguration(name)) for name in self.arguments}
+
+    def plan_actions(self, actions):
+        """Record what each action does (arguments, environment, nodes; functions run)."""
+        for action in actions:
             if isinstance(action, DeclareLaunchArgument):
-                self.arguments[self.text(action.arg('name'))] = action.arg('default_value')
+                name = self.text(action.arg('name'))
+                self.arguments[name] = (TextSubstitution(self.given[name])
+                                        if name in self.given else action.arg('default_value'))
+            elif isinstance(action, OpaqueFunction):
+                returned = action.arg('function')(LaunchContext(self), *action.kwargs.get(
+                    'args', ()), **action.kwargs.get('kwargs', {}))
+                self.plan_actions(returned or [])
             elif isinstance(action, SetEnvironmentVariable):
                 self.env[self.text(action.arg('name'))] = self.text(action.arg('value'))
             elif isinstance(action, Node):

@@ -12,21 +12,24 @@ import json
 import struct
 from types import SimpleNamespace
 
+from geometry_msgs.msg import PointStamped
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 import numpy as np
 import pytest
-from rclpy.serialization import serialize_message
+from rclpy.serialization import deserialize_message, serialize_message
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import get_typestore, Stores
 from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import JointState
+from sensor_msgs.msg import JointState, PointCloud2
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 
-from gear_dyn_ros.bags.writer import BagWriter, sample_stream_cdr
+from gear_dyn_ros.bags.writer import BagWriter, CdrEncoder, encoder, point_cloud_cdr
+from gear_dyn_ros.bags.writer import sample_stream_cdr
 
 FMA, JS, STR, CLK = ('std_msgs/msg/Float64MultiArray', 'sensor_msgs/msg/JointState',
                      'std_msgs/msg/String', 'rosgraph_msgs/msg/Clock')
+PC2, PST = 'sensor_msgs/msg/PointCloud2', 'geometry_msgs/msg/PointStamped'
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 HEADER = b'\x00\x01\x00\x00'
 
@@ -107,6 +110,11 @@ def reference(msg_type, c):
             out.float64_sequence(c[key])
     elif msg_type == STR:
         out.string(c['data'])
+    elif msg_type == PST:
+        out.time(c['sec'], c['nanosec'])
+        out.string(c['frame_id'])
+        for v in c['xyz']:
+            out.pack('d', v)
     else:
         out.time(c['sec'], c['nanosec'])
     return out
@@ -126,6 +134,11 @@ def to_rclpy(msg_type, c):
         msg.header.frame_id = c['frame_id']
     elif msg_type == STR:
         msg = String(data=c['data'])
+    elif msg_type == PST:
+        msg = PointStamped()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = c['sec'], c['nanosec']
+        msg.header.frame_id = c['frame_id']
+        msg.point.x, msg.point.y, msg.point.z = c['xyz']
     else:
         msg = Clock()
         msg.clock.sec, msg.clock.nanosec = c['sec'], c['nanosec']
@@ -146,6 +159,10 @@ def to_dict(msg_type, c):
                 'velocity': list(c['velocity']), 'effort': list(c['effort'])}
     if msg_type == STR:
         return {'data': c['data']}
+    if msg_type == PST:
+        return {'header': {'stamp': {'sec': c['sec'], 'nanosec': c['nanosec']},
+                           'frame_id': c['frame_id']},
+                'point': dict(zip('xyz', c['xyz']))}
     return {'clock': {'sec': c['sec'], 'nanosec': c['nanosec']}}
 
 
@@ -170,6 +187,10 @@ def check_fields(msg_type, m, c):
             assert_same_floats(getattr(m, key), c[key], key)
     elif msg_type == STR:
         assert m.data == c['data']
+    elif msg_type == PST:
+        assert (m.header.stamp.sec, m.header.stamp.nanosec) == (c['sec'], c['nanosec'])
+        assert m.header.frame_id == c['frame_id']
+        assert_same_floats([m.point.x, m.point.y, m.point.z], c['xyz'], 'point')
     else:
         assert (m.clock.sec, m.clock.nanosec) == (c['sec'], c['nanosec'])
 
@@ -263,6 +284,11 @@ CASES = {
         'json_event': {'data': json.dumps({'parameter': 'backlash', 'value': 1e-4,
                                            'sim_time': 1.25, 'note': UNICODE})},
     },
+    PST: {
+        'poincare_point': {'sec': 3, 'nanosec': 125_000_000, 'frame_id': '',
+                           'xyz': [1.0125, 3.25e-4, -1.5e-2]},
+        'special_floats': {'sec': -1, 'nanosec': 1, 'frame_id': UNICODE, 'xyz': SPECIAL[-3:]},
+    },
     CLK: {
         'zero': {'sec': 0, 'nanosec': 0},
         'last_nanosecond': {'sec': 1, 'nanosec': 999_999_999},
@@ -319,7 +345,7 @@ def test_bag_writer_write_stores_exact_cdr_of_every_field(tmp_path, msg_type, c)
 # (JointState and Clock it publishes, String events, whatever arrives on ~/cmd): exact CDR
 # but for padding, except the trailing bytes after an empty array, which is why the bag
 # stores these messages through its own encoder (bag.message_fields).
-RCLPY_CASES = [p for p in ALL_CASES if p.values[0] in (STR, CLK, FMA)
+RCLPY_CASES = [p for p in ALL_CASES if p.values[0] in (STR, CLK, FMA, PST)
                and p.id != 'Float64MultiArray-empty' and 'without_data' not in p.id]
 RCLPY_CASES += [pytest.param(JS, CASES[JS]['pinion_and_gear'], id='JointState-pinion_and_gear'),
                 pytest.param(JS, CASES[JS]['1000_joints'], id='JointState-1000_joints')]
@@ -404,7 +430,8 @@ def test_a_bag_of_every_type_reads_back_with_rosbags_and_mcap_ros2(tmp_path):
             assert schema.name == msg_type
             assert channel.message_encoding == 'cdr'
             assert channel.metadata['topic_type_hash'] == TYPESTORE.hash_rihs01(msg_type)
-            reliability = {'sensor': 2, 'reliable': 1}[qos]
+            # rosbag2's metadata version 9: QoS policies by name.
+            reliability = {'sensor': 'best_effort', 'reliable': 'reliable'}[qos]
             assert f'reliability: {reliability}\n' in channel.metadata['offered_qos_profiles']
             assert (message.log_time, message.publish_time) == (t_ns, t_ns)
             assert len(message.data) == len(reference(msg_type, c).data), channel.topic
@@ -424,14 +451,13 @@ def test_a_bag_of_every_type_reads_back_with_rosbags_and_mcap_ros2(tmp_path):
 def test_the_stream_table_pins_every_topic_name_type_qos_and_what_is_recorded():
     """The one table of sim_node's topics, and what the bag reader derives from it."""
     from gear_dyn_ros.bags import reader
-    from gear_dyn_ros.core.streams import RECORDED, SAMPLE_STREAMS, TOPICS
+    from gear_dyn_ros.core.streams import LEGACY_STREAMS, RECORDED, SAMPLE_FIELDS, TOPICS
     diag = 'diagnostic_msgs/msg/DiagnosticArray'
     assert {t.key: (t.relative, t.msg_type, t.qos, t.role, t.recorded)
             for t in TOPICS.values()} == {
-        'dte': ('~/dte', FMA, 'sensor', 'publish', True),
-        'dte_rate': ('~/dte_rate', FMA, 'sensor', 'publish', True),
-        'contact': ('~/contact_state', FMA, 'sensor', 'publish', True),
-        'force': ('~/mesh_force', FMA, 'sensor', 'publish', True),
+        'samples': ('~/samples', PC2, 'sensor', 'publish', True),
+        'poincare': ('~/poincare', PST, 'reliable', 'publish', True),
+        'summary': ('~/summary', JS, 'reliable', 'publish', True),
         'joint': ('~/joint_states', JS, 'sensor', 'publish', True),
         'cmd': ('~/cmd', FMA, 'reliable', 'subscribe', True),
         'annotations': ('~/annotations', STR, 'reliable', 'subscribe', True),
@@ -440,14 +466,29 @@ def test_the_stream_table_pins_every_topic_name_type_qos_and_what_is_recorded():
         'clock': ('/clock', CLK, 'reliable', 'publish', True),
         'recording': ('~/recording', STR, 'latched', 'publish', False),
         'diagnostics': ('/diagnostics', diag, 'reliable', 'publish', False)}
-    assert [t.key for t in SAMPLE_STREAMS] == ['dte', 'dte_rate', 'contact', 'force']
+    assert [f.path for f in SAMPLE_FIELDS] == ['t', 'dte', 'dte_rate', 'contact_state',
+                                               'mesh_force']
     assert [t.key for t in RECORDED][-1] == 'clock'
-    # The reader's names and types, as they were before they came from the table.
+    # The legacy streams: the old bags' names and types, still read.
+    assert [(t.relative, t.msg_type) for t in LEGACY_STREAMS] == [
+        ('~/dte', FMA), ('~/dte_rate', FMA), ('~/contact_state', FMA), ('~/mesh_force', FMA)]
+    # The reader's names and types: the legacy streams (whose names are also the batched
+    # stream's field names) and the batched stream.
     assert reader.STREAMS == ('dte', 'dte_rate', 'contact_state', 'mesh_force')
+    assert reader.STREAMS == tuple(f.path for f in SAMPLE_FIELDS[1:])
     assert reader.ALIGNED == ('dte_rate', 'contact_state')
-    assert set(reader.KEYS) == set(reader.STREAMS) | {'model_config', 'annotations', 'cmd'}
+    assert set(reader.KEYS) == set(reader.STREAMS) | {'samples', 'model_config',
+                                                      'annotations', 'cmd'}
     assert reader.EXPECTED == dict({k: FMA for k in reader.STREAMS + ('cmd',)},
-                                   model_config=STR, annotations=STR)
+                                   samples=PC2, model_config=STR, annotations=STR)
+
+
+def test_the_readme_topic_table_names_every_topic_with_units():
+    from gear_dyn_ros.core.streams import readme_table, TOPICS
+    table = readme_table()
+    for t in TOPICS.values():
+        assert f'`{t.relative}` | {t.msg_type} |' in table
+    assert '`dte` [m]' in table and '`point.x` [1]' in table and '`dte_rms_m` [m]' in table
 
 
 @pytest.mark.parametrize('t', [0.0, 2.5, 1e-9, 0.1 + 0.2, 1234.999999999, 86400.0 * 365,
@@ -462,3 +503,129 @@ def test_stamps_round_to_the_nearest_nanosecond_and_split_like_ros(t):
     clock = Clock()
     clock.clock.sec, clock.clock.nanosec = sec, nanosec  # what rclpy accepts
     assert abs(from_stamp(clock.clock.sec, clock.clock.nanosec) - t) <= 1e-9 * max(1.0, t)
+
+
+def point_cloud_reference(stamp, columns):
+    """Encode the samples' PointCloud2 with :class:`Cdr`, independently of the writer."""
+    out = Cdr()
+    out.time(*stamp)
+    out.string('')
+    n = len(columns[0][1]) if columns else 0
+    out.pack('I', 1)
+    out.pack('I', n)
+    out.pack('I', len(columns))
+    for i, (name, _) in enumerate(columns):
+        out.string(name)
+        out.pack('I', 8 * i)
+        out.pack('B', 8)
+        out.pack('I', 1)
+    out.pack('?', False)
+    out.pack('I', 8 * len(columns))
+    out.pack('I', 8 * len(columns) * n)
+    raw = b''.join(struct.pack('<' + 'd' * len(columns), *row)
+                   for row in zip(*(values for _, values in columns)))
+    out.pack('I', len(raw))
+    out.body += raw
+    out.pack('?', True)
+    return out
+
+
+@pytest.mark.parametrize('n', [0, 1, 7, 1031])
+def test_point_cloud_cdr_is_exact_point_cloud2_cdr(n):
+    """~/samples: exact bytes, decoded by rosbags and rclpy, rclpy's bytes but for padding."""
+    times, values = sample_stream(n, seed=n)
+    contact = np.resize(np.array([1, 0, -1], np.int8), n)
+    columns = [('t', times), ('dte', values), ('dte_rate', -values), ('contact_state', contact),
+               ('mesh_force', values[::-1])]
+    stamp = (12, 500_000_001)
+    ours = point_cloud_cdr(stamp, columns)
+    ref = point_cloud_reference(stamp, [(k, np.asarray(v, float).tolist()) for k, v in columns])
+    assert ours == ref.data
+    m = TYPESTORE.deserialize_cdr(ours, PC2)
+    assert (m.header.stamp.sec, m.header.stamp.nanosec, m.width, m.point_step) == (
+        12, 500_000_001, n, 40)
+    block = np.frombuffer(m.data, '<f8').reshape(n, 5)
+    for i, (_, v) in enumerate(columns):
+        assert_same_floats(block[:, i], np.asarray(v, float), columns[i][0])
+    theirs = serialize_message(deserialize_message(ours, PointCloud2))
+    assert len(theirs) == len(ours)
+    offsets = np.flatnonzero((np.frombuffer(theirs, np.uint8) != np.frombuffer(ours, np.uint8))
+                             & ~ref.padding_mask)
+    assert offsets.size == 0, offsets[:8]
+
+
+def test_the_encoder_reads_any_installed_definition_and_refuses_values_that_do_not_fit():
+    enc = encoder('sensor_msgs/msg/JointState')
+    assert enc.types['sensor_msgs/JointState'][0] == ('header', 'std_msgs/Header', None, None)
+    assert 'builtin_interfaces/Time' in enc.types
+    # PointField's constants (INT8=1, ...) are not fields.
+    fields = encoder(PC2).types['sensor_msgs/PointField']
+    assert [f[0] for f in fields] == ['name', 'offset', 'datatype', 'count']
+    clock = encoder(CLK)
+    for bad, error in (({'clock': {'sec': 2 ** 31}}, OverflowError),
+                       ({'clock': {'sec': 1.5}}, TypeError),
+                       ({'clock': {'nanosec': -1}}, OverflowError),
+                       ({'clock': {'sec': True}}, TypeError)):
+        with pytest.raises(error):
+            clock.encode(bad)
+    js = encoder(JS)
+    with pytest.raises(TypeError):
+        js.encode({'position': ['a']})
+    with pytest.raises(TypeError):
+        js.encode({'name': 'x', 'position': [1.0, None]})
+    fixed = CdrEncoder('pkg/msg/Fixed', 'float64[3] v\nuint8[<=2] b\nstring<=4 s\n')
+    # Missing fields: zeros, an empty sequence, an empty string.
+    assert fixed.encode({}) == HEADER + bytes(24) + bytes(4) + struct.pack('<I', 1) + b'\x00'
+    with pytest.raises(ValueError, match='holds 3'):
+        fixed.encode({'v': [1.0, 2.0]})
+    with pytest.raises(ValueError, match='at most 2'):
+        fixed.encode({'v': [1.0, 2.0, 3.0], 'b': b'abc'})
+
+
+def test_the_writer_uses_public_apis_only():
+    """bags/writer.py imports no private module (mcap_ros2._dynamic was one)."""
+    import ast
+    from pathlib import Path
+    import gear_dyn_ros.bags.writer as writer
+    tree = ast.parse(Path(writer.__file__).read_text())
+    modules = [a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names]
+    modules += [n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module]
+    assert not [m for m in modules if any(part.startswith('_') for part in m.split('.'))]
+    assert not [m for m in modules if m.startswith('mcap_ros2')]
+
+
+def test_the_summary_poincare_joint_and_clock_messages_are_exact_cdr():
+    """The tick's messages built from templates: the bytes of the reference encoder."""
+    from gear_dyn_ros.core.streams import SUMMARY_FIELDS
+    from gear_dyn_ros.ros.outputs import clock_cdr, contact_counts, joint_cdr, poincare_cdr
+    from gear_dyn_ros.ros.outputs import summary_cdr, summary_values
+    times, _ = sample_stream(50, seed=5)
+    values = np.random.default_rng(5).uniform(2e-4, 4e-4, 50)
+    out = SimpleNamespace(time=times, dte=values, contact=np.resize(
+        np.array([1, 0, -1, 1], np.int8), 50))
+    counts = contact_counts(out)
+    raw = summary_cdr(out, counts, 1.25, 104.7, 537.12)
+    names = [f.path for f in SUMMARY_FIELDS]
+    sec, nanosec = divmod(int(round(times[-1] * 1e9)), 10 ** 9)
+    expected = reference(JS, {'sec': sec, 'nanosec': nanosec, 'frame_id': '', 'name': names,
+                              'position': summary_values(out, counts, 1.25, 104.7,
+                                                         537.12),
+                              'velocity': [], 'effort': []})
+    assert raw == expected.data
+    m = TYPESTORE.deserialize_cdr(raw, JS)
+    got = dict(zip(m.name, m.position))
+    assert got['dte_max_m'] == values.max() and got['samples'] == 50.0
+    assert (got['frac_drive'], got['frac_separation'], got['frac_backside']) == (
+        np.mean(out.contact == 1), np.mean(out.contact == 0), np.mean(out.contact == -1))
+    assert got['dte_rms_m'] == pytest.approx(np.sqrt(np.mean(values ** 2)), rel=1e-14)
+    raw = poincare_cdr(2.5, 1.0125, 3.25e-4, -0.02)
+    assert raw == reference(PST, {'sec': 2, 'nanosec': 500_000_000, 'frame_id': '',
+                                  'xyz': [1.0125, 3.25e-4, -0.02]}).data
+    out = SimpleNamespace(time=np.array([0.5, 1.75]), angle=(1.0, -2.0), speed=(104.7, -34.9),
+                          torque=(537.12, -1611.36))
+    assert joint_cdr(out) == reference(JS, {
+        'sec': 1, 'nanosec': 750_000_000, 'frame_id': '', 'name': ['pinion', 'gear'],
+        'position': [1.0, -2.0], 'velocity': [104.7, -34.9],
+        'effort': [537.12, -1611.36]}).data
+    clock = reference(CLK, {'sec': 2 ** 31 - 1, 'nanosec': 500_000_000})
+    assert clock_cdr(2 ** 31 - 0.5) == clock.data

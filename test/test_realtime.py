@@ -161,3 +161,40 @@ def test_integrator_settings_reach_the_solver_and_only_rk4_is_taken():
     with pytest.raises(ConfigError, match="method: invalid value 'dopri5'; allowed: 'rk4'"):
         RealtimeSimulation(load_config('nasa_12_36'), 1000.0, 537.12,
                            integrator=IntegratorSettings(method='dopri5'))
+
+
+def test_the_poincare_section_is_every_mesh_period_at_phase_index_zero(sim):
+    """
+    Output.section: the samples on the Poincare section (grid index 0), with their W.
+
+    From the start at mesh phase 0 with constant speed, sample k (counted from 1) is at
+    phase index k mod 32: the section is k = 32, 64, ...  Offline, the engine's record gives
+    the same Poincare points.  Across a speed change the section stays on mesh-period
+    boundaries and carries the W each crossing was computed at; below W_low (time-sampled)
+    there is none.
+    """
+    from gear_dyn_ros.core.model import physical_flank
+    from gear_dyn_ros.engine import GearSolver
+    outs = [sim.advance(d) for d in (0.013, 0.0021, 0.05, 0.0004, 0.03)]
+    t = np.concatenate([o.time for o in outs])
+    dt = 60.0 / (12 * 1000.0 * 32)
+    k = np.round(t / dt).astype(int)
+    section = np.concatenate([o.time[o.section] for o in outs])
+    assert np.array_equal(np.round(section / dt).astype(int), k[k % 32 == 0])
+    flank = physical_flank(load_config('nasa_12_36'), 'forward')
+    omega = flank.scales.omega_ratio(1000.0)
+    assert all(np.all(o.section_omega == omega) for o in outs)
+    dte = np.concatenate([o.dte[o.section] for o in outs])
+    offline = GearSolver(flank.model, omega, 32).step(n_samples=int(k.max()))
+    b = flank.scales.half_backlash
+    assert np.allclose(dte, offline.dte[31::32][:dte.size] * b, rtol=1e-12, atol=0)
+    # A command in the middle of an advance (a schedule): crossings on both sides.
+    sim.schedule([(sim.time + 0.02, 1200.0, 537.12)])
+    out = sim.advance(0.05)
+    w = sorted(set(out.section_omega.tolist()))
+    assert w == pytest.approx(sorted([omega, flank.scales.omega_ratio(1200.0)]))
+    assert np.all(np.diff(out.section) >= 32)
+    # Time-sampled (below W_low): no section.
+    slow = RealtimeSimulation(load_config('nasa_12_36'), 20.0, 537.12, 32, 5000.0)
+    assert not slow.mesh_sampled()
+    assert slow.advance(0.1).section.size == 0

@@ -420,10 +420,11 @@ def test_sigkilled_sim_node_bag_reindexes_losing_at_most_the_flush_period(
     assert len(lines) == 2 and lines[1].startswith(f'input was truncated at byte {size}'), (
         r.stdout)
     out = tmp_path / 'k.reindexed.mcap'
+    from rosutil import cloud_columns
     with AnyReader([out]) as reader:
-        conn = [c for c in reader.connections if c.topic == f'{NS}/dte']
+        conn = [c for c in reader.connections if c.topic == f'{NS}/samples']
         assert conn and conn[0].msgcount > 0
-        times = np.concatenate([reader.deserialize(raw, c.msgtype).data[0::2]
+        times = np.concatenate([cloud_columns(reader.deserialize(raw, c.msgtype))['t']
                                 for c, _, raw in reader.messages(connections=conn)])
     assert np.allclose(np.diff(times), times[1] - times[0], rtol=1e-6)
     loss = sim_at_kill - times[-1]
@@ -434,3 +435,40 @@ def test_sigkilled_sim_node_bag_reindexes_losing_at_most_the_flush_period(
     sim_bag = read_sim_bag(out)
     assert sim_bag.damage == '' and sim_bag.configs
     assert np.array_equal(sim_bag.t, times)
+
+
+def test_a_bag_directory_reindexes_into_a_new_bag_directory(tmp_path, run_cli):
+    """A cut rosbag2 directory: a new directory, the recovered file and its metadata.yaml."""
+    from rosbags.rosbag2 import Reader
+    bag = tmp_path / 'dirbag'
+    w = BagWriter(bag, META, flush_period=3600.0, chunk_size=1500, layout='rosbag2',
+                  compression='zstd')
+    w.add_topic(f'{NS}/model_config', STR, 'reliable')
+    w.write(f'{NS}/model_config', {'data': json.dumps(CONFIG)}, 0)
+    w.add_topic(f'{NS}/dte', FMA)
+    for step in range(30):
+        times = 1e-3 * (step * 16 + np.arange(16))
+        w.write_raw(f'{NS}/dte', sample_stream_cdr(times, np.sin(times)), 1000 * (step + 1))
+    w.flush()
+    w.close()
+    full = bag / 'dirbag_0.mcap'
+    data = full.read_bytes()
+    cut = summary_start(data) * 2 // 3  # in the data section: what a killed recording leaves
+    full.write_bytes(data[:cut])
+    r = run_cli('bag', 'reindex', bag)
+    assert r.returncode == 0, r.stderr
+    out = tmp_path / 'dirbag.reindexed'
+    assert str(out) in r.stdout and 'input was truncated' in r.stdout
+    assert default_output(bag) == out
+    assert sorted(p.name for p in out.iterdir()) == ['dirbag_0.mcap', 'metadata.yaml']
+    meta = yaml.safe_load((out / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    with Reader(out) as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+        assert reader.message_count == meta['message_count'] == sum(counts.values())
+        assert 0 < counts[f'{NS}/dte'] < 30
+    recovered = read_sim_bag(out)
+    assert recovered.t.size == 16 * counts[f'{NS}/dte'] and recovered.damage == ''
+    # The input is only read; a second run refuses to overwrite the output.
+    assert full.read_bytes() == data[:cut]
+    r = run_cli('bag', 'reindex', bag)
+    assert r.returncode == 2 and 'exists already' in r.stderr

@@ -42,7 +42,7 @@ from rclpy.parameter_client import AsyncParameterClient
 from rclpy.qos import (DurabilityPolicy, qos_profile_sensor_data, QoSProfile,
                        ReliabilityPolicy)
 from rosgraph_msgs.msg import Clock
-from rosutil import spin_until
+from rosutil import cloud_columns, Samples, spin_until
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
@@ -61,9 +61,9 @@ class Watch:
     """Collects DTE, joint states, /clock, /diagnostics and ``~/recording`` of the node."""
 
     def __init__(self, node):
-        self.dte, self.joint, self.clock, self.diag, self.recording = [], [], [], [], []
-        node.create_subscription(Float64MultiArray, f'{NS}/dte', self.dte.append,
-                                 qos_profile_sensor_data)
+        self.joint, self.clock, self.diag, self.recording = [], [], [], []
+        # The DTE of each ~/samples message, as [t0, v0, t1, v1, ...] in .data.
+        self.dte = Samples(node, NS).msgs['dte']
         node.create_subscription(JointState, f'{NS}/joint_states', self.joint.append,
                                  qos_profile_sensor_data)
         node.create_subscription(Clock, '/clock', self.clock.append, 10)
@@ -136,6 +136,11 @@ def read_bag(path):
         return out
 
 
+def sample_times(messages):
+    """All sample times of decoded ``~/samples`` messages [(log time, PointCloud2)]."""
+    return np.concatenate([cloud_columns(m)['t'] for _, m in messages])
+
+
 def summary_of(path):
     with open(path, 'rb') as fh:
         return make_reader(fh).get_summary()
@@ -203,7 +208,8 @@ def test_use_sim_time_keeps_the_timers_on_the_steady_clock_and_stamps_stay_simul
     node, ex = ros_client
     watch = Watch(node)
     proc = start_node('use_sim_time:=true', 'publish_clock:=false')
-    assert spin_until(ex, lambda: len(watch.dte) > 20 and watch.diag, timeout=60), proc.log()
+    # 120 s: the first node of a session compiles the kernels (a fresh install, a cold cache).
+    assert spin_until(ex, lambda: len(watch.dte) > 20 and watch.diag, timeout=120), proc.log()
     assert keeps_streaming(ex, watch)
     assert not watch.clock
     wall0, sim0 = time.monotonic(), watch.last_dte_time()
@@ -301,7 +307,7 @@ def test_file_size_limit_fails_the_recording_and_the_bag_is_closed_with_a_summar
         assert summary is not None and summary.statistics.message_count > 100
         assert watch.recording[-1]['messages'] == summary.statistics.message_count
         topics = read_bag(bag)
-        times = np.concatenate([np.asarray(m.data)[0::2] for _, m in topics[f'{NS}/dte']])
+        times = sample_times(topics[f'{NS}/samples'])
         assert np.allclose(np.diff(times), times[1] - times[0], rtol=1e-6)
         with open(bag, 'rb') as fh:
             meta = {m.name: m.metadata for m in make_reader(fh).iter_metadata()}
@@ -538,9 +544,9 @@ def test_sigint_at_random_moments_always_leaves_a_complete_bag(start_node, tmp_p
         assert proc.stop() == 0, where
         assert 'bag closed' in proc.log() and 'Traceback' not in proc.log(), where
         topics = read_back_completely(bag)
-        dte = [np.asarray(m.data) for _, m in topics[f'{NS}/dte']]
-        assert dte and all(d.size and d.size % 2 == 0 for d in dte), where
-        times = np.concatenate([d[0::2] for d in dte])
+        samples = topics[f'{NS}/samples']
+        assert samples and all(m.width for _, m in samples), where
+        times = sample_times(samples)
         assert np.all(np.diff(times) > 0), where
         for messages in topics.values():
             stamps = [t for t, _ in messages]
@@ -639,7 +645,9 @@ def test_bag_writer_closes_everything_written_when_a_message_cannot_be_encoded(t
     for i in range(5):
         bag.write('/note', {'data': f'note {i}'}, i)
     bag.add_topic('/cmd', 'std_msgs/msg/Float64MultiArray', 'reliable')
-    with pytest.raises(BagError, match='could not convert.*closed with everything written'):
+    # The encoder names the field and the value (mcap_ros2's said 'could not convert').
+    with pytest.raises(BagError, match=r'Float64MultiArray\.data: .*not numbers.*closed with '
+                                       'everything written'):
         bag.write('/cmd', {'data': ['not a number']}, 5)
     assert bag.closed and summary_of(path).statistics.message_count == 5
     with pytest.raises(BagError, match='closed after an error'):

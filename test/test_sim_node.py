@@ -1,4 +1,11 @@
-"""sim_node as a real process, talked to by a real rclpy client (localhost-only DDS)."""
+"""
+sim_node as a real process, talked to by a real rclpy client (localhost-only DDS).
+
+The sample stream is ``~/samples`` (sensor_msgs/PointCloud2, every signal of a tick in one
+message; :class:`rosutil.Samples` gives it per signal as the (t, value) pairs the checks
+compare); the human-facing ``~/poincare`` and ``~/summary``, the drive input, the parameter
+ranges, the launch file and the bag formats are checked at the end.
+"""
 
 import json
 import math
@@ -8,6 +15,7 @@ import signal
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PointStamped
 from mcap.reader import make_reader, NonSeekingReader
 from mcap_ros2.decoder import DecoderFactory
 import numpy as np
@@ -15,15 +23,18 @@ import pytest
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 from rclpy.qos import qos_profile_sensor_data
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
-from rosutil import spin_until
-from sensor_msgs.msg import JointState
+from rosutil import batch, Samples, spin_until
+from sensor_msgs.msg import JointState, PointCloud2
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import SetBool, Trigger
 import yaml
 
 from gear_dyn_ros.core.config import load_config
 from gear_dyn_ros.core.model import physical_flank
+from gear_dyn_ros.core.streams import SAMPLE_FIELDS, SUMMARY_FIELDS
+from gear_dyn_ros.core.timebase import from_stamp, to_stamp
 from gear_dyn_ros.engine import GearSolver
 
 pytestmark = pytest.mark.ros
@@ -31,17 +42,24 @@ NS = '/gear_dyn_sim'
 FAST_RAMP = 'max_speed_rate:=1000000.0'
 
 
+RELIABLE = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+
+
 class Streams:
-    """Collects the three sample streams, joint states, clock and diagnostics."""
+    """Collects the samples (per signal), joint states, clock, diagnostics and the rest."""
 
     def __init__(self, node, ns=NS):
-        self.msgs = {'dte': [], 'dte_rate': [], 'contact_state': [], 'mesh_force': []}
+        self.batches = Samples(node, ns)
+        self.msgs = self.batches.msgs
         self.joint, self.clock, self.diag, self.events = [], [], [], []
-        for name, store in self.msgs.items():
-            node.create_subscription(Float64MultiArray, f'{ns}/{name}', store.append,
-                                     qos_profile_sensor_data)
+        self.poincare, self.summary, self.raw = [], [], []
         node.create_subscription(JointState, f'{ns}/joint_states', self.joint.append,
                                  qos_profile_sensor_data)
+        node.create_subscription(PointStamped, f'{ns}/poincare', self.poincare.append,
+                                 RELIABLE)
+        node.create_subscription(JointState, f'{ns}/summary', self.summary.append, RELIABLE)
+        node.create_subscription(PointCloud2, f'{ns}/samples', self.raw.append,
+                                 qos_profile_sensor_data, raw=True)
         node.create_subscription(Clock, '/clock', self.clock.append, 10)
         node.create_subscription(DiagnosticArray, '/diagnostics', self.diag.append, 10)
         node.create_subscription(String, f'{ns}/parameter_changes', self.events.append, 10)
@@ -64,9 +82,17 @@ def test_streams_tile_time_and_equal_the_offline_engine(start_node, ros_client):
     start_node('initial_speed_rpm:=3000.0')
     assert spin_until(ex, lambda: len(streams.msgs['dte']) >= 30, timeout=60)
     msgs = streams.msgs['dte'][-20:]
-    dims = msgs[0].layout.dim
-    assert [d.label for d in dims] == ['sample', 't_value']
-    assert dims[0].stride == 2 * dims[0].size and dims[1].size == 2 and dims[1].stride == 2
+    # One PointCloud2 a tick: its own layout names the fields (float64, little endian), the
+    # header is stamped at the first sample, and rosbags decodes it without our help.
+    from rosbags.typesys import get_typestore, Stores
+    cloud = get_typestore(Stores.ROS2_JAZZY).deserialize_cdr(bytes(streams.raw[-1]),
+                                                             'sensor_msgs/msg/PointCloud2')
+    assert [(f.name, f.offset, f.datatype, f.count) for f in cloud.fields] == [
+        (f.path, 8 * i, 8, 1) for i, f in enumerate(SAMPLE_FIELDS)]
+    assert (cloud.height, cloud.point_step, cloud.is_bigendian) == (1, 40, False)
+    assert cloud.row_step == 40 * cloud.width and len(cloud.data) == cloud.row_step
+    first = np.frombuffer(cloud.data, '<f8').reshape(-1, 5)[0, 0]
+    assert (cloud.header.stamp.sec, cloud.header.stamp.nanosec) == to_stamp(first)
     cfg = load_config('nasa_12_36')
     flank = physical_flank(cfg, 'forward')
     omega = flank.scales.omega_ratio(3000.0)
@@ -305,6 +331,7 @@ def test_real_time_factor_pause_and_reset_to_static_equilibrium_with_time_going_
 
 
 def read_bag(path, reader_cls=None):
+    """Every message of a bag by topic, decoded by mcap_ros2 (samples: their columns)."""
     with open(path, 'rb') as fh:
         if reader_cls is None:
             reader = make_reader(fh, decoder_factories=[DecoderFactory()])
@@ -314,6 +341,10 @@ def read_bag(path, reader_cls=None):
         try:
             for _, channel, message, decoded in reader.iter_decoded_messages(
                     log_time_order=False):
+                if channel.topic.endswith('/samples'):
+                    _, cols = batch(message.data)
+                    assert decoded.width == cols['t'].size  # mcap_ros2 decodes it too
+                    decoded = cols
                 out.setdefault(channel.topic, []).append((message.log_time, decoded))
         except Exception as exc:  # noqa: B902 - a killed writer leaves a torn record
             out['__error__'] = exc
@@ -338,15 +369,16 @@ def test_sigint_closes_a_complete_bag_readable_by_mcap_and_rosbags(start_node, r
     assert proc.stop(signal.SIGINT) == 0
     topics = read_bag(bag)
     assert '__error__' not in topics
-    dte = topics[f'{NS}/dte']
-    times = np.concatenate([np.asarray(m.data)[0::2] for _, m in dte])
+    samples = topics[f'{NS}/samples']
+    times = np.concatenate([cols['t'] for _, cols in samples])
     gaps = np.diff(times)
     # Tiling: every gap is the sample interval at 1000 rpm or, after the command, 2000 rpm.
     intervals = [60.0 / (12 * rpm * 32) for rpm in (1000.0, 2000.0)]
     nearest = np.min([np.abs(gaps / i - 1) for i in intervals], axis=0)
     assert np.all(nearest < 1e-6)
-    assert np.all(np.asarray([t for t, _ in dte]) == np.round(
-        np.asarray([m.data[0] for _, m in dte]) * 1e9))
+    # Log time = header stamp = the first sample's time, to the nanosecond.
+    assert np.all(np.asarray([t for t, _ in samples]) == np.round(
+        np.asarray([cols['t'][0] for _, cols in samples]) * 1e9))
     commands = topics[f'{NS}/cmd']
     assert [list(m.data) for _, m in commands] == [[2000.0, 400.0]]
     changes = [json.loads(m.data) for _, m in topics[f'{NS}/parameter_changes']]
@@ -358,30 +390,30 @@ def test_sigint_closes_a_complete_bag_readable_by_mcap_and_rosbags(start_node, r
     assert 'serialized_metadata' in meta['rosbag2']
     k0 = load_config('nasa_12_36')['flanks']['forward']['stiffness']['mean']
     assert json.loads(meta['gear_dyn_ros']['model'])['scales']['k0'] == k0
-    # The node's recorded topics, by the keys of the stream table (unchanged since the
-    # first bags).
+    # The node's recorded topics, by the keys of the stream table.
     assert json.loads(meta['gear_dyn_ros']['topics']) == {
-        'dte': f'{NS}/dte', 'dte_rate': f'{NS}/dte_rate', 'contact': f'{NS}/contact_state',
-        'force': f'{NS}/mesh_force', 'joint': f'{NS}/joint_states', 'cmd': f'{NS}/cmd',
+        'samples': f'{NS}/samples', 'poincare': f'{NS}/poincare', 'summary': f'{NS}/summary',
+        'joint': f'{NS}/joint_states', 'cmd': f'{NS}/cmd',
         'annotations': f'{NS}/annotations', 'events': f'{NS}/parameter_changes',
         'config': f'{NS}/model_config'}
+    assert topics[f'{NS}/poincare'] and topics[f'{NS}/summary']
     with AnyReader([Path(bag)]) as reader:
         counts = {c.topic: c.msgcount for c in reader.connections}
-        assert counts[f'{NS}/dte'] == len(dte)
-        conn = [c for c in reader.connections if c.topic == f'{NS}/mesh_force']
-        n = sum(len(reader.deserialize(raw, c.msgtype).data) // 2
-                for c, _, raw in reader.messages(connections=conn))
-        assert n == times.size
+        assert counts[f'{NS}/samples'] == len(samples)
+        conn = [c for c in reader.connections if c.topic == f'{NS}/samples']
+        force = np.concatenate([
+            np.frombuffer(reader.deserialize(raw, c.msgtype).data, '<f8').reshape(-1, 5)[:, 4]
+            for c, _, raw in reader.messages(connections=conn)])
+        assert np.array_equal(force, np.concatenate([c['mesh_force'] for _, c in samples]))
     # The demo's summary reads the bag through the package's own reader: the same content.
     from gear_dyn_ros.ros.ramp_demo import summarize
     summary = summarize(bag)
     assert summary['damage'] == ''
     assert summary['messages'] == {t: len(m) for t, m in topics.items()}
     assert summary['simulated_s'] == times[-1] and summary['samples'] == times.size
-    contact = np.concatenate([np.asarray(m.data)[1::2]
-                              for _, m in topics[f'{NS}/contact_state']])
+    contact = np.concatenate([cols['contact_state'] for _, cols in samples])
     assert summary['frac_drive'] == pytest.approx(np.mean(contact == 1.0), abs=1e-12)
-    assert summary['dte_max_m'] == max(np.asarray(m.data)[1::2].max() for _, m in dte)
+    assert summary['dte_max_m'] == max(cols['dte'].max() for _, cols in samples)
 
 
 def recording_node(start_node, ros_client, bag, clock_messages):
@@ -410,11 +442,11 @@ def test_sigkill_leaves_a_bag_readable_up_to_the_last_flush(start_node, ros_clie
     sim_at_kill = streams.clock_s()
     assert proc.stop(signal.SIGKILL) == -signal.SIGKILL
     topics = read_bag(bag, NonSeekingReader)
-    dte = topics[f'{NS}/dte']
-    last = np.asarray(dte[-1][1].data)[-2]
+    samples = topics[f'{NS}/samples']
+    last = samples[-1][1]['t'][-1]
     # At most about one second (the flush period, real time factor 1) is lost.
     assert sim_at_kill - last < 1.6
-    times = np.concatenate([np.asarray(m.data)[0::2] for _, m in dte])
+    times = np.concatenate([cols['t'] for _, cols in samples])
     assert np.allclose(np.diff(times), times[1] - times[0], rtol=1e-6)
 
 
@@ -429,45 +461,76 @@ def test_ros2_run_lookup_finds_exactly_one_sim_node(ros_prefix):
         ros2_run_resolve('gear_dyn_ros', 'no_such_node', str(ros_prefix))
 
 
-def test_installed_launch_file_starts_sim_node_named_streaming_with_its_params_file(
+def test_launch_file_declares_its_arguments_and_sets_no_environment(ros_prefix):
+    """
+    The installed sim.launch.py parses, declares its four arguments and forces nothing.
+
+    With the defaults it starts the named node with the installed parameter file only: the
+    empty gear_pair and record_path leave the file's values (no override dict at all).
+    """
+    import ast
+    from launch_standin import describe
+    share = ros_prefix / 'share' / 'gear_dyn_ros'
+    ast.parse((share / 'launch' / 'sim.launch.py').read_text())
+    plan = describe(share / 'launch' / 'sim.launch.py', ros_prefix)
+    assert set(plan.arguments) == {'params_file', 'gear_pair', 'record_path', 'namespace'}
+    assert plan.env == {}, 'the launch file must not set the environment (DDS discovery)'
+    [sim] = plan.nodes
+    assert (sim.package, sim.executable, sim.name, sim.namespace) == (
+        'gear_dyn_ros', 'sim_node', 'gear_dyn_sim', '')
+    assert sim.parameters == [share / 'config' / 'sim_node.yaml']
+    with pytest.raises(LookupError, match='not declared'):
+        describe(share / 'launch' / 'sim.launch.py', ros_prefix, {'no_such_argument': '1'})
+
+
+def test_installed_launch_file_with_arguments_starts_sim_node_streaming_and_recording(
         ros_prefix, ros_client, tmp_path):
     """
-    Run what the installed sim.launch.py describes: the named node streams, file values set.
+    Run what the installed sim.launch.py describes for given arguments: namespace, gear pair, bag.
 
     launch and launch_ros are not on PyPI, so generate_launch_description() is executed with
-    stand-in modules (launch_standin.py) that record the actions; the recorded environment
-    and Node are then started the way launch_ros would (ros2 run lookup of the executable,
-    ``--ros-args -r __node:=NAME --params-file FILE``).  The installed params file repeats
-    the declared defaults, so reading the values back shows the file is accepted and
-    nothing in the description overrides it, not that it was read.
+    stand-in modules (launch_standin.py) that record the actions and run its OpaqueFunction;
+    the planned Node is then started the way launch_ros would (ros2 run lookup of the
+    executable, ``--ros-args -r __node:=NAME -r __ns:=NS --params-file FILE ...``, the
+    overrides as a second parameter file).  The environment is the test's own
+    (localhost-only DDS, set by conftest and ros_env), not the launch file's.  The installed
+    params file repeats the declared defaults, so reading the values back shows the file and
+    the overrides are accepted and nothing else overrides them.
     """
     from launch_standin import describe, LaunchedNode
     from rclpy.parameter import parameter_value_to_python
     from rosutil import ros2_run_resolve
 
+    from gear_dyn_ros.bags.reader import read_sim_bag
     from gear_dyn_ros.ros.processes import ros_env
     share = ros_prefix / 'share' / 'gear_dyn_ros'
-    plan = describe(share / 'launch' / 'sim.launch.py', ros_prefix)
+    gear_file = share / 'config' / 'nasa_12_36.yaml'
+    bag = tmp_path / 'launched.mcap'
+    plan = describe(share / 'launch' / 'sim.launch.py', ros_prefix,
+                    {'namespace': '/bench', 'gear_pair': str(gear_file),
+                     'record_path': str(bag)})
     assert plan.package_lookups == ['gear_dyn_ros']
-    # Every ROS process here must stay on this machine; so must the launched one.
-    assert plan.env.get('ROS_AUTOMATIC_DISCOVERY_RANGE') == 'LOCALHOST'
+    assert plan.env == {}
     [sim] = plan.nodes
-    assert sim.package == 'gear_dyn_ros' and sim.name
+    assert sim.package == 'gear_dyn_ros' and sim.name == 'gear_dyn_sim'
+    assert sim.namespace == '/bench'
     assert share / 'config' / 'sim_node.yaml' in sim.params_files
     exe = ros2_run_resolve(sim.package, sim.executable, str(ros_prefix))
-    proc = LaunchedNode(sim.command(exe, tmp_path), ros_env(ros_prefix, {**plan.env, **sim.env}),
+    proc = LaunchedNode(sim.command(exe, tmp_path), ros_env(ros_prefix, sim.env),
                         tmp_path / 'launched.log')
     try:
         node, ex = ros_client
         fqn = f'{sim.namespace}/{sim.name}'
         streams = Streams(node, ns=fqn)
-        assert spin_until(ex, lambda: (sim.name, sim.namespace or '/')
+        assert spin_until(ex, lambda: (sim.name, sim.namespace)
                           in node.get_node_names_and_namespaces(), timeout=60), proc.log()
         assert spin_until(ex, lambda: all(len(m) >= 5 for m in streams.msgs.values())
-                          and streams.joint and streams.clock and streams.diag,
-                          timeout=60), proc.log()
+                          and streams.joint and streams.clock and streams.diag
+                          and streams.summary, timeout=60), proc.log()
         expected = sim.expected_parameters(sim.name)
-        assert {'gear_pair', 'initial_speed_rpm', 'samples_per_mesh'} <= set(expected)
+        assert {'gear_pair', 'initial_speed_rpm', 'samples_per_mesh', 'record.path'} <= set(
+            expected)
+        assert (expected['gear_pair'], expected['record.path']) == (str(gear_file), str(bag))
         client = AsyncParameterClient(node, fqn)
         assert spin_until(ex, client.services_are_ready, timeout=30)
         future = client.get_parameters(list(expected))
@@ -475,7 +538,7 @@ def test_installed_launch_file_starts_sim_node_named_streaming_with_its_params_f
         got = dict(zip(expected, map(parameter_value_to_python, future.result().values)))
         assert got == expected
         # The streams follow those values: the sample interval of the file's speed.
-        cfg = yaml.safe_load((share / 'config' / f"{expected['gear_pair']}.yaml").read_text())
+        cfg = yaml.safe_load(gear_file.read_text())
         dt = 60.0 / (cfg['pinion']['teeth'] * abs(expected['initial_speed_rpm'])
                      * expected['samples_per_mesh'])
         for name, msgs in streams.msgs.items():
@@ -484,9 +547,13 @@ def test_installed_launch_file_starts_sim_node_named_streaming_with_its_params_f
                 assert np.allclose(np.diff(data[:, 0]), dt, rtol=1e-6), name
         assert streams.joint[-1].velocity[0] == pytest.approx(
             expected['initial_speed_rpm'] * math.pi / 30, rel=1e-12)
+        assert streams.diag[-1].status[0].hardware_id == cfg['name']
         assert proc.alive()
     finally:
-        proc.stop()
+        assert proc.stop() == 0
+    # record_path reached the node: it recorded from the start, under its namespace.
+    data = read_sim_bag(bag)
+    assert data.t.size > 100 and f'{fqn}/samples' in data.topics
 
 
 def get_parameters(node, ex, names):
@@ -502,22 +569,43 @@ def get_parameters(node, ex, names):
 
 def test_backlash_and_damping_start_from_the_gear_pair_file_and_descriptors_follow_the_table(
         start_node, ros_client):
-    from gear_dyn_ros.core.params import NODE
+    """describe_parameters from a client: type, read-only, description and the ranges."""
+    import sys
     from gear_dyn_ros.ros.parameters import TYPES
+    from gear_dyn_ros.ros.sim_node import PARAMETERS
     node, ex = ros_client
     start_node()
-    values, descriptors = get_parameters(node, ex, list(NODE))
+    values, descriptors = get_parameters(node, ex, list(PARAMETERS))
     cfg = load_config('nasa_12_36')
     # ros2 param get shows the values in use: the file's, no sentinel.
     assert values['backlash'] == cfg['backlash']
     assert values['damping_ratio'] == cfg['damping_ratio']
-    for name, spec in NODE.items():
+    ranged = 0
+    for name, spec in PARAMETERS.items():
         d = descriptors[name]
         assert (d.read_only, d.type) == (spec.read_only, TYPES[spec.kind]), name
         assert spec.allowed() in d.description, name
         if not spec.inherit:
             assert values[name] == spec.default, name
+        floats, ints = list(d.floating_point_range), list(d.integer_range)
+        if spec.kind not in ('float', 'int') or (spec.low is None and spec.high is None):
+            assert not floats and not ints, name
+            continue
+        ranged += 1
+        [r] = floats if spec.kind == 'float' else ints
+        assert not (ints if spec.kind == 'float' else floats), name
+        big = sys.float_info.max if spec.kind == 'float' else 2 ** 63 - 1
+        low = -big - (spec.kind == 'int') if spec.low is None else spec.low
+        high = big if spec.high is None else spec.high
+        assert (r.from_value, r.to_value, r.step) == (low, high, 0), name
+    assert ranged >= 10
     assert 'gear-pair file' in descriptors['backlash'].description
+    # An open bound is the range's end, refused by the node with the table's message.
+    r = descriptors['damping_ratio'].floating_point_range[0]
+    assert (r.from_value, r.to_value) == (0.0, 1.0)
+    [refused] = set_params(node, ex, [Parameter('damping_ratio', value=1.0)])
+    assert not refused.successful
+    assert refused.reason.startswith('damping_ratio: invalid value 1.0; allowed: ')
 
 
 def test_overridden_backlash_and_damping_are_the_model_from_the_start(start_node, tmp_path):
@@ -566,3 +654,148 @@ def test_negative_speed_runs_the_reverse_flank(start_node, ros_client):
     assert spin_until(ex, lambda: streams.joint[-1].velocity[0] < -150.0, timeout=20)
     assert wait_diag(ex, streams, lambda v: v['flank'] == 'reverse')
     assert streams.joint[-1].effort[0] == -537.12
+
+
+def test_poincare_points_and_summaries_are_stamped_si_and_agree_with_the_samples(
+        start_node, ros_client):
+    """
+    ~/poincare: section crossings of the samples (x = W, y = DTE, z = rate), ~100 a second.
+
+    At constant speed from the start (mesh phase 0 at t = 0), the section is every 32nd
+    sample: t = k dt with k a multiple of 32.  ~/summary: min, max, RMS of the DTE and the
+    contact fractions of one tick's samples, stamped at its last sample.
+    """
+    node, ex = ros_client
+    streams = Streams(node)
+    start_node('initial_speed_rpm:=3000.0')
+    assert spin_until(ex, lambda: len(streams.msgs['dte']) >= 5, timeout=60)
+    wall0, n0 = time.monotonic(), len(streams.poincare)
+    spin_until(ex, lambda: time.monotonic() - wall0 > 3.0, timeout=5)
+    rate = (len(streams.poincare) - n0) / (time.monotonic() - wall0)
+    assert 60 < rate < 140, rate
+    scales = physical_flank(load_config('nasa_12_36'), 'forward').scales
+    omega = scales.omega_ratio(3000.0)
+    dt = 60.0 / (12 * 3000.0 * 32)
+    t = np.concatenate([m.t for m in streams.msgs['dte']])
+    dte = np.concatenate([m.v for m in streams.msgs['dte']])
+    dte_rate = np.concatenate([m.v for m in streams.msgs['dte_rate']])
+    matched = 0
+    for p in streams.poincare:
+        ts = from_stamp(p.header.stamp.sec, p.header.stamp.nanosec)
+        i = np.searchsorted(t, ts - 1e-9)
+        if i >= t.size or abs(t[i] - ts) > 1e-9:
+            continue  # a best-effort sample message that did not arrive
+        matched += 1
+        assert round(t[i] / dt) % 32 == 0
+        assert (p.point.x, p.point.y, p.point.z) == (omega, dte[i], dte_rate[i])
+    assert matched > 100
+    names = [f.path for f in SUMMARY_FIELDS]
+    by_end = {to_stamp(m.t[-1]): k for k, m in enumerate(streams.msgs['dte'])}
+    checked = 0
+    for msg in streams.summary:
+        assert list(msg.name) == names and not msg.velocity and not msg.effort
+        k = by_end.get((msg.header.stamp.sec, msg.header.stamp.nanosec))
+        if k is None:
+            continue  # its samples message did not arrive (best effort)
+        values = dict(zip(names, msg.position))
+        d, c = streams.msgs['dte'][k].v, streams.msgs['contact_state'][k].v
+        assert values['samples'] == d.size
+        checked += 1
+        assert (values['dte_min_m'], values['dte_max_m']) == (d.min(), d.max())
+        assert values['dte_rms_m'] == pytest.approx(np.sqrt(np.mean(d * d)), rel=1e-12)
+        assert values['frac_drive'] == np.mean(c == 1.0)
+        assert values['omega_ratio'] == pytest.approx(omega, rel=1e-12)
+        assert values['pinion_speed_rad_s'] == pytest.approx(3000 * math.pi / 30, rel=1e-12)
+        assert values['pinion_torque_nm'] == 537.12
+    assert checked > 20
+    # /diagnostics names the gear pair, not the package.
+    assert spin_until(ex, lambda: streams.diag, timeout=10)
+    assert streams.diag[-1].status[0].hardware_id == load_config('nasa_12_36')['name']
+
+
+def test_a_motor_node_drives_the_pinion_and_bad_drive_messages_are_counted(
+        start_node, ros_client, ros_prefix, tmp_path):
+    """drive.topic: a real publisher process leads the gear; bad messages change nothing."""
+    import subprocess
+    import sys
+    from gear_dyn_ros.ros.processes import ros_env
+    node, ex = ros_client
+    streams = Streams(node)
+    proc = start_node('drive.topic:=/motor/joint_states', 'drive.joint:=motor', FAST_RAMP)
+    assert spin_until(ex, lambda: streams.joint, timeout=60), proc.log()
+    w1, w2 = 2000 * math.pi / 30, 1500 * math.pi / 30
+    good = {'name': ['other', 'motor'], 'velocity': [0.0, w1], 'effort': [0.0, 300.0]}
+    plan = [dict(good, count=25),
+            {'count': 1, 'name': ['other'], 'velocity': [1.0], 'effort': [1.0]},
+            {'count': 1, 'name': ['other', 'motor'], 'velocity': [0.0, 'nan'],
+             'effort': [0.0, 1.0]},
+            {'count': 1, 'name': ['other', 'motor'], 'velocity': [0.0, 1e6],
+             'effort': [0.0, 1.0]},
+            {'count': 1, 'name': ['other', 'motor'], 'velocity': [0.0, w1],
+             'effort': [0.0, -10.0]},
+            {'count': 1, 'name': ['other', 'motor'], 'velocity': [0.0],
+             'effort': [0.0, 1.0]},
+            dict(good, count=10, velocity=[0.0, w2])]
+    log = open(tmp_path / 'motor.log', 'w')
+    motor = subprocess.Popen([sys.executable, str(Path(__file__).with_name('drive_publisher.py')),
+                              '/motor/joint_states', json.dumps(plan)],
+                             env=ros_env(ros_prefix), stdout=log, stderr=subprocess.STDOUT)
+    try:
+        assert spin_until(ex, lambda: streams.joint[-1].velocity[0] == pytest.approx(w2)
+                          and streams.joint[-1].effort[0] == 300.0, timeout=60), (
+            proc.log(), (tmp_path / 'motor.log').read_text())
+        assert wait_diag(ex, streams, lambda v: v['rejected_drive'] == '5'
+                         and int(v['drive_messages']) >= 35
+                         and v['drive_topic'] == '/motor/joint_states')
+        assert proc.alive()
+        assert 'rejected drive message' in proc.log()
+        assert "no joint 'motor'" in proc.log()
+    finally:
+        motor.send_signal(signal.SIGINT)
+        try:
+            motor.wait(20)
+        except subprocess.TimeoutExpired:
+            motor.kill()
+        log.close()
+
+
+def test_rosbag2_directory_with_zstd_chunks_reads_with_rosbags_the_reader_and_reindexes(
+        start_node, tmp_path, run_cli):
+    """record.format rosbag2 + record.compression zstd: what ros2 bag record -s mcap writes."""
+    from mcap.reader import make_reader as mcap_reader
+    from rosbags.highlevel import AnyReader
+    from rosbags.rosbag2 import Reader
+    from gear_dyn_ros.bags.reader import read_sim_bag
+    bag = tmp_path / 'run_bag'
+    proc = start_node(f'record.path:={bag}', 'record.format:=rosbag2',
+                      'record.compression:=zstd')
+    deadline = time.monotonic() + 60
+    while 'recording to' not in proc.log() and proc.alive() and time.monotonic() < deadline:
+        time.sleep(0.2)
+    time.sleep(2.0)
+    assert proc.stop(signal.SIGINT) == 0, proc.log()
+    assert sorted(p.name for p in bag.iterdir()) == ['metadata.yaml', 'run_bag_0.mcap']
+    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert (meta['version'], meta['storage_identifier']) == (9, 'mcap')
+    assert meta['relative_file_paths'] == ['run_bag_0.mcap']
+    with open(bag / 'run_bag_0.mcap', 'rb') as fh:
+        summary = mcap_reader(fh).get_summary()
+    assert {c.compression for c in summary.chunk_indexes} == {'zstd'}
+    assert summary.statistics.message_count == meta['message_count']
+    with Reader(bag) as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+        assert counts == {t['topic_metadata']['name']: t['message_count']
+                          for t in meta['topics_with_message_count']}
+        assert sum(counts.values()) == reader.message_count == meta['message_count']
+    with AnyReader([bag]) as reader:
+        conn = [c for c in reader.connections if c.topic == f'{NS}/samples']
+        n = sum(reader.deserialize(raw, c.msgtype).width
+                for c, _, raw in reader.messages(connections=conn))
+    data = read_sim_bag(bag)
+    assert data.t.size == n > 100 and data.damage == ''
+    r = run_cli('bag', 'reindex', bag)
+    assert r.returncode == 0, r.stderr
+    out = tmp_path / 'run_bag.reindexed'
+    assert sorted(p.name for p in out.iterdir()) == ['metadata.yaml', 'run_bag_0.mcap']
+    with Reader(out) as reader:
+        assert reader.message_count == meta['message_count']

@@ -1,5 +1,11 @@
 """
-Read sim_node bags (bare ROS 2 MCAP files) without ROS: streaming, in log-time order, past damage.
+Read sim_node bags without ROS: streaming, in log-time order, past damage.
+
+A bag is a bare ROS 2 MCAP file or a rosbag2 bag directory (``metadata.yaml`` and its
+``.mcap`` files, as ``ros2 bag record -s mcap`` and sim_node's ``record.format: rosbag2``
+write it): the files named by ``relative_file_paths`` are read in order (without a
+``metadata.yaml``, a recording killed before it was written, the directory's ``.mcap``
+files by name).
 
 :class:`SimBagStream` parses the file record by record with its own MCAP reader, so that one
 bad record costs only itself: a chunk is used only after its CRC has been checked, a record
@@ -8,15 +14,19 @@ skipped (a corrupt chunk, garbage, a cut-off end, an undecodable message) is lis
 ``damaged`` with its byte range and the log-time range it lost (None where unknown).
 Messages go out in log-time order, within a reorder window of :data:`REORDER` messages
 (sim_node writes in time order, so for its bags the order is exact), as events: model
-configurations, annotations (any text), commands, and the sample streams aligned on the DTE
-stream's times in blocks of bounded size.  Memory does not grow with the bag's length.
-Sample streams are decoded straight from their CDR bytes with numpy, which also reads bags
-written by other writers (any labels, either byte order).
+configurations, annotations (any text), commands, and the samples in blocks of bounded
+size.  Memory does not grow with the bag's length.  Samples come from the batched stream
+(``~/samples``, sensor_msgs/PointCloud2: every signal of a tick in one message, the fields
+found by name in the message's own layout, any datatype and byte order), or, in bags written
+before it, from the four std_msgs/Float64MultiArray streams of (t, value) pairs, aligned on
+the DTE stream's times.  Both are decoded straight from their CDR bytes with numpy, which
+also reads bags written by other writers.
 
 :func:`read_sim_bag` gathers everything into one :class:`SimBagData` (small bags, tests).
 
 Which topics are read, and their types, come from sim_node's table
-(:data:`gear_dyn_ros.core.streams.TOPICS`); a bag that cannot be read at all raises
+(:data:`gear_dyn_ros.core.streams.TOPICS` and :data:`~gear_dyn_ros.core.streams.
+LEGACY_STREAMS`); a bag that cannot be read at all raises
 :class:`~gear_dyn_ros.core.errors.BagError`.
 """
 
@@ -32,25 +42,33 @@ import struct
 import zlib
 
 import numpy as np
+import yaml
 
 from ..core.errors import BagError
-from ..core.streams import SAMPLE_STREAMS, TOPICS
+from ..core.streams import LEGACY_STREAMS, SAMPLE_FIELDS, TOPICS
 from ..core.timebase import from_ns
 
 MAGIC = b'\x89MCAP0\r\n'
-#: The sample streams, by the last segment of their topic (sim_node's table,
+#: The batched sample stream, by the last segment of its topic (sim_node's table,
 #: :data:`gear_dyn_ros.core.streams.TOPICS`).
-STREAMS = tuple(t.suffix for t in SAMPLE_STREAMS)
-DTE, RATE, CONTACT = (TOPICS[k].suffix for k in ('dte', 'dte_rate', 'contact'))
+SAMPLES = TOPICS['samples'].suffix
+#: The legacy per-signal sample streams, by topic suffix; each is also the name of its signal
+#: (the field name in the batched stream).
+STREAMS = tuple(t.suffix for t in LEGACY_STREAMS)
+DTE, RATE, CONTACT = (t.suffix for t in LEGACY_STREAMS[:3])
 CONFIG, NOTES, CMD = (TOPICS[k].suffix for k in ('config', 'annotations', 'cmd'))
-#: Streams aligned on the DTE stream's sample times: the other sample streams analyzed.
-ALIGNED = tuple(t.suffix for t in SAMPLE_STREAMS if t.analyzed and t.suffix != DTE)
-#: Sample streams decoded (the others are only counted).
+#: Signals aligned on the DTE samples' times: the other signals analyzed.
+ALIGNED = tuple(t.suffix for t in LEGACY_STREAMS if t.analyzed and t.suffix != DTE)
+#: Signals decoded (the others are only counted).
 DECODED = (DTE,) + ALIGNED
+#: Field of the batched stream holding the sample times.
+TIME_FIELD = SAMPLE_FIELDS[0].path
 #: Every topic the reader takes, by suffix: the sample streams and the other analyzed ones.
-KEYS = STREAMS + tuple(t.suffix for t in TOPICS.values() if t.analyzed and not t.sample)
+KEYS = (SAMPLES,) + STREAMS + tuple(t.suffix for t in TOPICS.values()
+                                    if t.analyzed and t.key != 'samples')
 #: Message type expected on each of them.
-EXPECTED = {t.suffix: t.msg_type for t in TOPICS.values() if t.suffix in KEYS}
+EXPECTED = {t.suffix: t.msg_type for t in (*TOPICS.values(), *LEGACY_STREAMS)
+            if t.suffix in KEYS}
 #: Messages held back to put them in log-time order.
 REORDER = 64
 #: Samples per block of aligned samples (a block may be one message longer).
@@ -102,6 +120,72 @@ def decode_float64_multiarray(data):
     if pos + 8 * n > len(body):
         raise ValueError('data array runs past the message')
     return np.frombuffer(body, dtype=e + 'f8', count=n, offset=pos)
+
+
+#: numpy type of each PointField datatype (sensor_msgs/PointField constants).
+POINT_TYPES = {1: 'i1', 2: 'u1', 3: 'i2', 4: 'u2', 5: 'i4', 6: 'u4', 7: 'f4', 8: 'f8'}
+
+
+def _cdr_text(body, pos, e):
+    """Read a CDR string at ``pos`` (aligned to 4 first); returns (text, next position)."""
+    pos = _align(pos, 4)
+    (length,) = struct.unpack_from(e + 'I', body, pos)
+    if pos + 4 + length > len(body):
+        raise ValueError('string runs past the message')
+    raw = bytes(body[pos + 4:pos + 4 + max(length - 1, 0)])
+    return raw.decode('utf-8', 'replace'), pos + 4 + length
+
+
+def decode_point_cloud(data, names=None):
+    """
+    Decode a sensor_msgs/PointCloud2 CDR message into (stamp (s), {field: float64 array}).
+
+    Fields are found by name in the message's own layout (any offset, datatype and byte
+    order; a field with ``count`` > 1 gives its first element); ``names`` picks the fields
+    returned (default all).  Raises ValueError when the layout does not fit the data.
+    """
+    e = _encapsulation(data)
+    body = memoryview(data)[4:]
+    sec, nanosec = struct.unpack_from(e + 'iI', body, 0)
+    _, pos = _cdr_text(body, 8, e)
+    pos = _align(pos, 4)
+    height, width, n_fields = struct.unpack_from(e + 'III', body, pos)
+    pos += 12
+    if n_fields > 1024:
+        raise ValueError(f'{n_fields} point fields')
+    layout = {}
+    for _ in range(n_fields):
+        name, pos = _cdr_text(body, pos, e)
+        pos = _align(pos, 4)
+        (offset,) = struct.unpack_from(e + 'I', body, pos)
+        datatype = body[pos + 4]
+        pos = _align(pos + 5, 4)
+        (count,) = struct.unpack_from(e + 'I', body, pos)
+        pos += 4
+        layout[name] = (offset, datatype, count)
+    bigendian = bool(body[pos])
+    pos = _align(pos + 1, 4)
+    point_step, row_step, size = struct.unpack_from(e + 'III', body, pos)
+    pos += 12
+    if pos + size > len(body):
+        raise ValueError('point data run past the message')
+    n = height * width
+    if n and (point_step * width > row_step or row_step * height > size):
+        raise ValueError(f'{height} x {width} points of {point_step} bytes do not fit '
+                         f'{size} bytes (row_step {row_step})')
+    blob = body[pos:pos + size]
+    out = {}
+    for name in (layout if names is None else [k for k in names if k in layout]):
+        offset, datatype, count = layout[name]
+        if datatype not in POINT_TYPES:
+            raise ValueError(f'field {name}: unknown datatype {datatype}')
+        dt = np.dtype(('>' if bigendian else '<') + POINT_TYPES[datatype])
+        if count < 1 or offset + dt.itemsize > point_step:
+            raise ValueError(f'field {name} (offset {offset}) runs past its point')
+        rows = [np.ndarray((width,), dt, blob, offset + r * row_step, (point_step,))
+                for r in range(height)] if n else [np.zeros(0, dt)]
+        out[name] = np.concatenate(rows).astype(float)
+    return sec + nanosec * 1e-9, out
 
 
 def decode_string(data, errors='strict'):
@@ -472,6 +556,11 @@ class _Aligner:
         self.out_n = 0
         self.unmatched = 0
 
+    def push_block(self, t, dte, rate, contact):
+        """Take samples that came aligned (the batched stream): they go out as they are."""
+        self.out.append((t, dte, rate, contact))
+        self.out_n += t.size
+
     def push(self, key, t, v):
         self.queues[key].append((np.array(t, dtype=float), np.array(v, dtype=float)))
         self.queued[key] += t.size
@@ -531,6 +620,49 @@ class _Aligner:
             yield Block(*(np.concatenate([p[i] for p in parts]) for i in range(4)))
 
 
+def bag_files(path):
+    """
+    Return the MCAP files of a bag: ``[path]`` for a file, a bag directory's files in order.
+
+    A directory's ``metadata.yaml`` (rosbag2's format) names them (``relative_file_paths``,
+    storage ``mcap``); without one (a recording killed before it was written) its ``.mcap``
+    files are taken in name order.  Raises :class:`BagError` for a directory without a
+    bag, a ``metadata.yaml`` that cannot be read, another storage, or a missing file.
+    """
+    path = Path(path)
+    if not path.is_dir():
+        return [path]
+    meta = path / 'metadata.yaml'
+    if not meta.exists():
+        files = sorted(p for p in path.iterdir() if p.suffix == '.mcap' and p.is_file())
+        if not files:
+            raise BagError(f'{path}: is a folder without a bag (no metadata.yaml, no .mcap '
+                           'file)')
+        return files
+    try:
+        info = yaml.safe_load(meta.read_text())['rosbag2_bagfile_information']
+        storage = info.get('storage_identifier', '')
+        names = [str(name) for name in info['relative_file_paths']]
+    except OSError as exc:
+        raise BagError(f'{meta}: cannot read ({exc.strerror})') from None
+    except (yaml.YAMLError, KeyError, TypeError, AttributeError) as exc:
+        raise BagError(f'{meta}: not a rosbag2 metadata file ({type(exc).__name__}: '
+                       f'{exc})') from None
+    if storage != 'mcap':
+        raise BagError(f'{path}: storage {storage!r}; only mcap bags are read (convert with '
+                       'ros2 bag convert)')
+    if info.get('compression_mode', '') not in ('', None):
+        raise BagError(f"{path}: rosbag2 {info['compression_mode']} compression "
+                       f"({info.get('compression_format')}) is not read; decompress it with "
+                       'ros2 bag convert')
+    files = [path / Path(name).name for name in names]
+    missing = [f.name for f in files if not f.is_file()]
+    if missing or not files:
+        raise BagError(f'{path}: metadata.yaml names ' + (
+            f'{", ".join(missing)}, not in the folder' if missing else 'no files'))
+    return files
+
+
 class SimBagStream:
     """
     One pass over a sim_node bag as events, in log-time order (see :meth:`events`).
@@ -540,11 +672,13 @@ class SimBagStream:
     content is incomplete: messages of unknown channels, streams of the wrong type),
     ``warnings``, ``topics`` (message count of every topic read), ``present`` (streams with
     samples), ``expected`` (streams with a channel), ``last_sample`` (time of the last DTE
-    sample, s), ``size`` (bytes).
+    sample, s), ``size`` (bytes, all files), ``files`` (the MCAP files read: the bag itself,
+    or a bag directory's; a damage entry of a directory's file names it as ``file``).
     """
 
     def __init__(self, path):
         self.path = Path(path)
+        self.files = []
         self.damaged = []
         self.problems = []
         self.warnings = []
@@ -558,6 +692,8 @@ class SimBagStream:
         self._keys = {}
         self._aligner = _Aligner()
         self._scanner = None
+        self._last_batch = -math.inf
+        self._sizes = {}
 
     def _classify(self, cid, ch):
         key = _topic_key(ch.topic)
@@ -565,7 +701,7 @@ class SimBagStream:
         if key is None:
             return
         ns = ch.topic.rstrip('/')[:-len(key) - 1]
-        if self.namespace is None and key in STREAMS + (CONFIG,):
+        if self.namespace is None and key in (SAMPLES,) + STREAMS + (CONFIG,):
             self.namespace = ns
         if self.namespace is not None and ns != self.namespace:
             self.ignored[ch.topic] = f'not of the node {self.namespace or "/"}'
@@ -578,7 +714,9 @@ class SimBagStream:
             self.ignored[ch.topic] = f'has message encoding {ch.encoding!r} (expected cdr)'
             return
         self._keys[cid] = key
-        if key in STREAMS:
+        if key == SAMPLES:
+            self.expected.update(STREAMS)
+        elif key in STREAMS:
             self.expected.add(key)
             if key in ALIGNED:
                 self._aligner.expected.add(key)
@@ -592,6 +730,31 @@ class SimBagStream:
                              'byte_start': None, 'byte_end': None, 't_start': t, 't_end': t,
                              'topic': topic})
 
+    def _batch(self, data):
+        """Take one message of the batched stream (every signal of a tick)."""
+        _, cols = decode_point_cloud(data, (TIME_FIELD,) + STREAMS)
+        if TIME_FIELD not in cols or DTE not in cols:
+            raise ValueError(f'no {TIME_FIELD!r} or {DTE!r} field')
+        t = cols[TIME_FIELD]
+        if not t.size:
+            return
+        self._check_times(t, self._last_batch)
+        nan = np.full(t.size, np.nan)
+        self._aligner.push_block(t, cols[DTE], cols.get(RATE, nan), cols.get(CONTACT, nan))
+        self._last_batch = float(t[-1])
+        self.present.update(k for k in STREAMS if k in cols)
+        self.last_sample = float(t[-1])
+
+    @staticmethod
+    def _check_times(t, last):
+        if not (math.isfinite(t[0]) and math.isfinite(t[-1])):
+            raise ValueError('non-finite sample times')
+        if t.size > 1 and not np.diff(t).min() > 0:  # (NaN fails too)
+            raise ValueError('sample times not increasing')
+        if t[0] <= last:
+            raise ValueError(f'samples from t = {t[0]:.9g} s repeat or precede earlier ones '
+                             f'(to {last:.9g} s)')
+
     def _samples(self, key, data):
         if key not in DECODED:  # not analyzed: only counted
             self.present.add(key)
@@ -602,13 +765,7 @@ class SimBagStream:
         if not arr.size:
             return
         t, v = arr[0::2], arr[1::2]
-        if not (math.isfinite(t[0]) and math.isfinite(t[-1])):
-            raise ValueError('non-finite sample times')
-        if t.size > 1 and not np.diff(t).min() > 0:  # (NaN fails too)
-            raise ValueError('sample times not increasing')
-        if t[0] <= self._aligner.last[key]:
-            raise ValueError(f'samples from t = {t[0]:.9g} s repeat or precede earlier ones '
-                             f'(to {self._aligner.last[key]:.9g} s)')
+        self._check_times(t, self._aligner.last[key])
         self._aligner.push(key, t, v)
         self.present.add(key)
         if key == DTE:
@@ -634,7 +791,10 @@ class SimBagStream:
             return
         t = from_ns(log_ns)
         try:
-            if key in STREAMS:
+            if key == SAMPLES:
+                self._batch(data)
+                yield from self._blocks()
+            elif key in STREAMS:
                 self._samples(key, data)
                 yield from self._blocks()
             elif key == CONFIG:
@@ -649,7 +809,7 @@ class SimBagStream:
                 yield ('cmd', t, decode_float64_multiarray(data)[:64].tolist())
         except (ValueError, struct.error) as exc:
             self._undecodable(ch.topic, t, exc)
-            if key == DTE:
+            if key in (DTE, SAMPLES):
                 yield from self._blocks(flush=True)
                 yield ('gap', t)
 
@@ -663,14 +823,28 @@ class SimBagStream:
         values)``; ``('gap', t)`` (damage: samples are missing after log time t, which may
         be None).  Raises :class:`BagError` only when the file cannot be read.
         """
+        self.files = bag_files(self.path)
+        for path in self.files:
+            yield from self._file_events(path)
+        yield from self._blocks(final=True)
+        self._finish()
+
+    def _file_events(self, path):
+        """Yield the events of one MCAP file (its channel ids are its own)."""
         try:
-            fh = open(self.path, 'rb')
+            fh = open(path, 'rb')
         except OSError as exc:
-            raise BagError(f'{self.path}: cannot open ({exc.strerror})') from None
+            raise BagError(f'{path}: cannot open ({exc.strerror})') from None
+        self._keys = {}
         with fh:
             try:
-                self.size = os.fstat(fh.fileno()).st_size
-                self._scanner = scanner = _Scanner(fh, self.size)
+                size = os.fstat(fh.fileno()).st_size
+                if path != self.path:
+                    self._sizes[path.name] = size
+                self.size += size
+                orphans = self._scanner.orphans if self._scanner is not None else 0
+                self._scanner = scanner = _Scanner(fh, size)
+                scanner.orphans = orphans
                 scanner.preload_summary()
                 heap, seq = [], 0
                 for item in scanner.items():
@@ -681,6 +855,8 @@ class SimBagStream:
                         key = item[1]
                     elif item[0] == 'damage':
                         self.damaged.append(item[1])
+                        if path != self.path:
+                            item[1]['file'] = path.name
                         key = scanner.last_ns if scanner.last_ns is not None else -1
                     else:
                         key = -1
@@ -691,11 +867,9 @@ class SimBagStream:
                 while heap:
                     yield from self._dispatch(heapq.heappop(heap))
             except IsADirectoryError:
-                raise BagError(f'{self.path}: is a directory, not a bag file') from None
+                raise BagError(f'{path}: is a directory, not a bag file') from None
             except OSError as exc:
-                raise BagError(f'{self.path}: cannot read ({exc.strerror})') from None
-        yield from self._blocks(final=True)
-        self._finish()
+                raise BagError(f'{path}: cannot read ({exc.strerror})') from None
 
     def _finish(self):
         scanner = self._scanner
@@ -729,7 +903,7 @@ class SimBagStream:
         """One line describing the damaged regions ('' when none)."""
         parts = []
         for d in self.damaged:
-            if d['byte_end'] == self.size:
+            if d['byte_end'] == self._sizes.get(d.get('file'), self.size):
                 where = (f'simulated t = {self.last_sample:.6f} s'
                          if self.last_sample is not None else 'the start')
                 parts.append(f"the bag ends early or is corrupt ({d['reason']}, from byte "
@@ -744,6 +918,8 @@ def describe_damage(d):
     if d.get('byte_start') is not None:
         where = (f"bytes {d['byte_start']}..{d['byte_end']}" if d['byte_end'] != d['byte_start']
                  else f"at byte {d['byte_start']}")
+        if d.get('file'):
+            where += f" of {d['file']}"
     else:
         where = ''
     t0, t1 = d.get('t_start'), d.get('t_end')

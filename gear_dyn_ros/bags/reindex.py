@@ -15,6 +15,12 @@ statistics, chunk and metadata indexes, summary offsets and footer.
 
 The input is only read.  The output is written to a temporary file in the output folder and
 linked into place at the end; an existing output is never replaced.
+
+A rosbag2 bag directory (``metadata.yaml`` and one ``.mcap`` file, as sim_node's
+``record.format: rosbag2`` and ``ros2 bag record -s mcap`` write it) is reindexed into a new
+bag directory (default ``<name>.reindexed`` next to it) holding the reindexed file under the
+same name and a ``metadata.yaml`` with the recovered counts.  A directory split into several
+files is refused: reindex its files one by one.
 """
 
 from dataclasses import dataclass, field
@@ -30,6 +36,7 @@ from mcap.records import Metadata, Schema
 from mcap.stream_reader import breakup_chunk, StreamReader
 from mcap.writer import CompressionType, Writer
 
+from .reader import bag_files
 from ..core.errors import BagError, ConfigError
 from ..core.timebase import from_ns
 
@@ -38,8 +45,10 @@ CHUNK_SIZE = 4 * 1024 * 1024
 
 
 def default_output(path):
-    """Return ``<stem>.reindexed.mcap`` next to the input bag."""
+    """Return ``<stem>.reindexed.mcap`` next to the bag (for a directory ``<name>.reindexed``)."""
     path = Path(path)
+    if path.is_dir():
+        return path.with_name(path.name + '.reindexed')
     return path.with_name(path.stem + '.reindexed.mcap')
 
 
@@ -75,6 +84,7 @@ class ReindexReport:
     end_ns: int = None
     rosbag2: bool = False
     orphans: int = 0
+    rosbag2_metadata: str = ''
 
     def lines(self):
         """Return the one or two report lines printed by ``gear-dyn bag reindex``."""
@@ -206,6 +216,7 @@ class _Copier:
                                     file_name)
             self.writer.add_metadata('rosbag2', {'serialized_metadata': text})
             self.report.rosbag2 = True
+            self.report.rosbag2_metadata = text
 
 
 def _what_was_cut(fh, offset, size):
@@ -308,6 +319,8 @@ def reindex(path, out=None):
     already (it is never replaced).
     """
     path = Path(path)
+    if path.is_dir():
+        return _reindex_directory(path, out)
     out = Path(out) if out is not None else default_output(path)
     report = ReindexReport(source=path, out=out)
     exists = f'{out}: exists already; not overwriting it (remove it or choose another --out)'
@@ -347,6 +360,40 @@ def reindex(path, out=None):
                 state['fh'].close()
             if 'tmp' in state and os.path.lexists(state['tmp']):
                 os.unlink(state['tmp'])
+    return report
+
+
+def _reindex_directory(path, out):
+    """Reindex a bag directory's one file into a new bag directory (see the module doc)."""
+    files = bag_files(path)
+    if len(files) > 1:
+        raise BagError(f'{path}: a bag split into {len(files)} files; reindex its .mcap files '
+                       'one by one')
+    out = Path(out) if out is not None else default_output(path)
+    if out.exists() or out.is_symlink():
+        raise ConfigError(f'{out}: exists already; not overwriting it (remove it or choose '
+                          'another --out)')
+    try:
+        os.mkdir(out)
+    except OSError as exc:
+        raise BagError(f'{out}: cannot write ({exc.strerror})') from None
+    done = False
+    try:
+        report = reindex(files[0], out / files[0].name)
+        if not report.rosbag2_metadata:
+            raise BagError(f'{files[0]}: not a ROS 2 bag (no ros2 profile or a channel without '
+                           'a schema): no metadata.yaml can be written')
+        try:
+            (out / 'metadata.yaml').write_text(report.rosbag2_metadata)
+        except OSError as exc:
+            raise BagError(f'{out}: cannot write ({exc.strerror})') from None
+        done = True
+    finally:
+        if not done:
+            for entry in out.iterdir():
+                entry.unlink()
+            out.rmdir()
+    report.source, report.out = path, out
     return report
 
 

@@ -1,11 +1,21 @@
 """
-ROS 2 bags as bare MCAP files, written without rosbag2 (and without rclpy).
+ROS 2 bags written without rosbag2 (and without rclpy): a bare MCAP file or a bag directory.
 
 What rosbag2's MCAP storage writes on Jazzy: profile ``ros2``; one schema per type named
 ``pkg/msg/Type``, encoding ``ros2msg``, with the dependency definitions concatenated; CDR
-channels with ``offered_qos_profiles`` and ``topic_type_hash`` metadata; a ``rosbag2``
-metadata record; statistics and summary.  Messages are plain dicts, encoded to exact CDR by
-mcap_ros2 (rclpy's serializer pads some messages, which strict readers reject).
+channels with ``offered_qos_profiles`` (metadata version 9: policies by name) and
+``topic_type_hash`` metadata; a ``rosbag2`` metadata record; statistics and summary.
+Messages are plain dicts, encoded to exact CDR by :class:`CdrEncoder` from the same message
+definitions the schemas hold (rclpy's serializer pads some messages, which strict readers
+reject); the sample stream comes already encoded (:func:`point_cloud_cdr`).
+
+Layouts (``layout``): 'mcap', one ``.mcap`` file at ``path``; 'rosbag2', the directory
+``ros2 bag record -s mcap`` writes: ``path/`` holding ``<name>_0.mcap`` and
+``metadata.yaml`` (the same text as the ``rosbag2`` record, written when the bag is opened,
+so a killed recording still has one, and again at the end with the final counts).
+Compression (``compression``): 'none' or 'zstd' (MCAP chunk compression, as rosbag2's
+``--storage-preset-profile zstd_fast`` does; rosbag2's ``compression_format`` stays empty,
+since that names file or message compression, which readers would then undo).
 
 :class:`BagWriter` finishes a chunk and flushes the file at least every ``flush_period``
 seconds of wall time, so a killed process loses at most about that much.
@@ -30,6 +40,7 @@ as after a write error, and raises :class:`BagError`.
 import array
 import copy
 import errno
+import functools
 import json
 import os
 from pathlib import Path
@@ -40,7 +51,6 @@ import sys
 import time
 
 from mcap.writer import CompressionType, Writer
-from mcap_ros2._dynamic import serialize_dynamic
 import numpy as np
 
 from ..core.errors import BagError
@@ -48,15 +58,26 @@ from ..core.errors import BagError
 SEPARATOR = '=' * 80
 
 
-def _qos_yaml(depth, reliability):
-    """offered_qos_profiles YAML of a keep-last, volatile profile (1 reliable, 2 best effort)."""
+def qos_yaml(qos, depth=None):
+    """
+    offered_qos_profiles YAML of a QoS class ('sensor', 'reliable', 'latched'), keep last.
+
+    rosbag2's metadata version 9 format: policies by name, infinite durations as rmw's
+    ``RMW_DURATION_INFINITE`` split into sec and nsec; ``depth`` defaults to the class's
+    (5 for 'sensor', as rclpy's qos_profile_sensor_data; 10 for 'reliable'; 1 for 'latched').
+    """
+    reliability, durability, default = {
+        'sensor': ('best_effort', 'volatile', 5), 'reliable': ('reliable', 'volatile', 10),
+        'latched': ('reliable', 'transient_local', 1)}[qos]
     never = '\n    sec: 9223372036\n    nsec: 854775807\n'
-    return (f'- history: 1\n  depth: {depth}\n  reliability: {reliability}\n  durability: 2\n'
-            f'  deadline:{never}  lifespan:{never}  liveliness: 1\n'
+    return (f'- history: keep_last\n  depth: {default if depth is None else depth}\n'
+            f'  reliability: {reliability}\n  durability: {durability}\n'
+            f'  deadline:{never}  lifespan:{never}  liveliness: automatic\n'
             f'  liveliness_lease_duration:{never}  avoid_ros_namespace_conventions: false\n')
 
 
-QOS = {'sensor': _qos_yaml(5, 2), 'reliable': _qos_yaml(10, 1)}
+#: offered_qos_profiles of each QoS class at its default depth.
+QOS = {name: qos_yaml(name) for name in ('sensor', 'reliable', 'latched')}
 BUILTIN = {'bool', 'byte', 'char', 'float32', 'float64', 'int8', 'uint8', 'int16', 'uint16',
            'int32', 'uint32', 'int64', 'uint64', 'string', 'wstring', 'time', 'duration'}
 
@@ -96,6 +117,7 @@ def _dependencies(pkg, text):
     return deps
 
 
+@functools.lru_cache(maxsize=None)
 def message_definition(msg_type):
     """
     Full ros2msg definition of ``pkg/msg/Type`` as rosbag2 stores it.
@@ -119,6 +141,7 @@ def message_definition(msg_type):
     return '\n'.join(parts)
 
 
+@functools.lru_cache(maxsize=None)
 def type_hash(msg_type):
     """Return the RIHS01 type hash of a message type, from its installed description."""
     pkg, _, name = msg_type.split('/')
@@ -130,6 +153,264 @@ def type_hash(msg_type):
         if entry.get('type_name') == msg_type:
             return entry.get('hash_string', '')
     return ''
+
+
+#: CDR format and size of each primitive type of the ROS 2 message language.
+PRIMITIVES = {'bool': '?', 'byte': 'B', 'char': 'B', 'int8': 'b', 'uint8': 'B', 'int16': 'h',
+              'uint16': 'H', 'int32': 'i', 'uint32': 'I', 'int64': 'q', 'uint64': 'Q',
+              'float32': 'f', 'float64': 'd'}
+_FIELD = re.compile(r'^(?P<type>[A-Za-z_][\w/]*)(?:<=\d+)?(?:\[(?P<bound><=)?(?P<n>\d*)\])?$')
+
+
+def _type_name(name):
+    """Return ``pkg/Type`` for ``pkg/msg/Type`` (the form of ``MSG:`` lines)."""
+    parts = name.split('/')
+    return f'{parts[0]}/{parts[-1]}' if len(parts) > 1 else name
+
+
+def _parse_fields(name, body):
+    """Fields of one definition: [(name, type, kind, n)] (see :func:`parse_definitions`)."""
+    pkg = name.split('/')[0]
+    fields = []
+    for line in body.splitlines():
+        line = line.split('#', 1)[0].strip()
+        if not line:
+            continue
+        type_text, _, rest = line.partition(' ')
+        rest = rest.strip()
+        if not rest or '=' in rest:
+            continue  # a constant (NAME=value): not encoded
+        m = _FIELD.match(type_text)
+        if m is None:
+            raise ValueError(f'{name}: cannot parse the field type {type_text!r}')
+        typ = m['type']
+        if typ == 'Header':
+            typ = 'std_msgs/Header'
+        elif typ not in PRIMITIVES and typ not in ('string', 'wstring') and '/' not in typ:
+            typ = f'{pkg}/{typ}'
+        kind = None if '[' not in type_text else (
+            'seq' if m['bound'] or not m['n'] else 'fixed')
+        fields.append((rest.split()[0], _type_name(typ), kind,
+                       int(m['n']) if m['n'] else None))
+    return fields
+
+
+def parse_definitions(msg_type, text):
+    """
+    Parse a concatenated ros2msg definition into {pkg/Type: [(name, type, kind, n)]}.
+
+    ``type`` is a primitive, 'string' or a 'pkg/Type'; ``kind`` None (one value), 'fixed'
+    (exactly ``n``) or 'seq' (a sequence, of at most ``n`` if given).  Constants and
+    default values are left out: constants are not encoded, and a dict message gives the
+    values it means (a missing field is zero or empty).
+    """
+    sections = {}
+    for i, part in enumerate(text.split(SEPARATOR)):
+        name, body = _type_name(msg_type), part
+        if i:
+            head, _, body = part.lstrip('\n').partition('\n')
+            if not head.startswith('MSG: '):
+                raise ValueError(f'{msg_type}: definition part {i} has no MSG: line')
+            name = _type_name(head[5:].strip())
+        sections[name] = _parse_fields(name, body)
+    return sections
+
+
+class CdrEncoder:
+    """
+    Exact little-endian CDR of one message type, from its ros2msg definition text.
+
+    What rosbag2 and the ROS 2 middlewares write (XCDR1, plain CDR): each primitive aligned
+    to its size from the start of the body (after the 4-byte encapsulation header), strings
+    as a uint32 length counting the NUL, sequences as a uint32 count (an empty one adds no
+    alignment), zero padding.  :meth:`encode` takes nested dicts (a missing field is zero or
+    empty) or objects with the fields as attributes; primitive arrays may be lists, numpy
+    arrays or, for uint8, bytes.  A value that does not fit its field (wrong type, out of
+    range, a fixed array of the wrong length) raises TypeError, ValueError or OverflowError.
+    """
+
+    def __init__(self, msg_type, text):
+        self.msg_type = _type_name(msg_type)
+        self.types = parse_definitions(msg_type, text)
+        for fields in self.types.values():
+            for _, typ, _, _ in fields:
+                if typ not in PRIMITIVES and typ != 'string' and typ not in self.types:
+                    raise ValueError(f'{msg_type}: no definition of {typ}')
+
+    def __call__(self, message):
+        """Return the CDR bytes of ``message`` (what :meth:`encode` returns)."""
+        return self.encode(message)
+
+    def encode(self, message):
+        """Return the CDR bytes of ``message`` (a dict or an object)."""
+        buf = bytearray(b'\x00\x01\x00\x00')
+        self._struct(buf, self.msg_type, message)
+        return bytes(buf)
+
+    @staticmethod
+    def _align(buf, size):
+        buf += b'\x00' * (-(len(buf) - 4) % size)
+
+    def _struct(self, buf, typ, value):
+        for name, ftyp, kind, n in self.types[typ]:
+            if value is None:
+                v = None
+            elif isinstance(value, dict):
+                v = value.get(name)
+            else:
+                v = getattr(value, name)
+            if kind is None:
+                try:
+                    self._one(buf, ftyp, v)
+                except (TypeError, ValueError, OverflowError) as exc:
+                    if ftyp not in PRIMITIVES:
+                        raise
+                    raise type(exc)(f'{typ}.{name}: {exc}') from None
+                continue
+            if v is None:
+                v = [] if kind == 'seq' else (
+                    np.zeros(n, '<' + PRIMITIVES[ftyp]) if ftyp in PRIMITIVES else [None] * n)
+            elif isinstance(v, str):
+                raise TypeError(f'{typ}.{name}: a string {v[:20]!r} for an array')
+            count = len(v)
+            if kind == 'fixed' and count != n:
+                raise ValueError(f'{typ}.{name}: {count} values, the array holds {n}')
+            if kind == 'seq':
+                if n is not None and count > n:
+                    raise ValueError(f'{typ}.{name}: {count} values, at most {n}')
+                self._align(buf, 4)
+                buf += struct.pack('<I', count)
+            if not count:
+                continue
+            if ftyp in PRIMITIVES:
+                fmt = PRIMITIVES[ftyp]
+                self._align(buf, _SIZES[fmt])
+                if isinstance(v, (bytes, bytearray, memoryview)) and fmt in 'Bb':
+                    buf += v
+                    continue
+                try:
+                    buf += _primitive_array(v, ftyp, fmt)
+                except (TypeError, ValueError, OverflowError) as exc:
+                    raise type(exc)(f'{typ}.{name}: {exc}') from None
+            else:
+                for item in v:
+                    self._one(buf, ftyp, item)
+
+    def _one(self, buf, typ, value):
+        if typ == 'string':
+            raw = value if isinstance(value, bytes) else (value or '').encode('utf-8')
+            self._align(buf, 4)
+            buf += struct.pack('<I', len(raw) + 1) + raw + b'\x00'
+        elif typ in PRIMITIVES:
+            fmt = PRIMITIVES[typ]
+            self._align(buf, _SIZES[fmt])
+            buf += _primitive(value, typ, fmt)
+        else:
+            self._struct(buf, typ, value)
+
+
+_SIZES = {fmt: struct.calcsize(fmt) for fmt in set(PRIMITIVES.values())}
+
+
+def _primitive(value, typ, fmt):
+    """Little-endian bytes of one primitive value (None: zero), checked against its type."""
+    if value is None:
+        value = False if fmt == '?' else 0
+    if fmt == '?':
+        if not isinstance(value, (bool, np.bool_)):
+            raise TypeError(f'{typ}: {value!r} is not a boolean')
+        return b'\x01' if value else b'\x00'
+    if isinstance(value, (bool, np.bool_, str, bytes)):
+        raise TypeError(f'{typ}: {value!r} is not a number')
+    if fmt in 'fd':
+        return struct.pack('<' + fmt, float(value))
+    if not isinstance(value, (int, np.integer)):
+        raise TypeError(f'{typ}: {value!r} is not an integer')
+    try:
+        return struct.pack('<' + fmt, int(value))
+    except struct.error:
+        raise OverflowError(f'{typ}: {value!r} is out of range') from None
+
+
+def _primitive_array(values, typ, fmt):
+    """Little-endian bytes of primitive values of type ``typ``, checked against it."""
+    arr = np.asarray(values)
+    if fmt == '?':
+        if arr.dtype.kind != 'b':
+            raise TypeError(f'{typ}: {values[:3]!r}... are not booleans')
+        return arr.astype('?').tobytes()
+    if fmt in 'fd':
+        if arr.dtype.kind not in 'iuf':
+            raise TypeError(f'{typ}: {values[:3]!r}... are not numbers')
+        return arr.astype('<' + fmt).tobytes()
+    if arr.dtype.kind not in 'iu':
+        raise TypeError(f'{typ}: {values[:3]!r}... are not integers')
+    info = np.iinfo('<' + fmt)
+    if arr.min() < info.min or arr.max() > info.max:
+        raise OverflowError(f'{typ}: a value is outside [{info.min}, {info.max}]')
+    return arr.astype('<' + fmt).tobytes()
+
+
+def encoder(msg_type):
+    """Return the :class:`CdrEncoder` of an installed message type ``pkg/msg/Type``."""
+    return CdrEncoder(msg_type, message_definition(msg_type))
+
+
+#: The PointCloud2 PointField datatype code of FLOAT64.
+FLOAT64 = 8
+_CLOUD_TEMPLATES = {}
+
+
+def _cloud_template(names):
+    """
+    Return the fixed part of the samples' PointCloud2 and where its variable numbers go.
+
+    Everything before ``data`` is the same for every tick but for the stamp, ``width`` and
+    ``row_step`` (frame_id and fields fixed), so it is encoded once, by :class:`CdrEncoder`,
+    with marker values whose offsets are then looked up; each tick only patches them.
+    """
+    if names not in _CLOUD_TEMPLATES:
+        marks = {'sec': 0x71727374, 'nanosec': 0x75767778, 'width': 0x61626364,
+                 'row_step': 0x65666768}
+        step = 8 * len(names)
+        full = encoder('sensor_msgs/msg/PointCloud2').encode({
+            'header': {'stamp': {'sec': marks['sec'], 'nanosec': marks['nanosec']},
+                       'frame_id': ''},
+            'height': 1, 'width': marks['width'],
+            'fields': [{'name': name, 'offset': 8 * i, 'datatype': FLOAT64, 'count': 1}
+                       for i, name in enumerate(names)],
+            'is_bigendian': False, 'point_step': step, 'row_step': marks['row_step'],
+            'data': b'', 'is_dense': True})
+        # The end: uint32 data length (0 here), no data, is_dense.
+        assert full[-5:] == b'\x00\x00\x00\x00\x01'
+        prefix = full[:-5]
+        offsets = {key: prefix.index(struct.pack('<I', mark)) for key, mark in marks.items()}
+        _CLOUD_TEMPLATES[names] = (prefix, offsets, step)
+    return _CLOUD_TEMPLATES[names]
+
+
+def point_cloud_cdr(stamp, columns):
+    """
+    Exact CDR bytes of the sensor_msgs/PointCloud2 of a batch of samples.
+
+    ``stamp`` is (sec, nanosec) of the header; ``columns`` a sequence of (field name,
+    values) of equal length, written as FLOAT64 fields in that order (little endian,
+    ``point_step`` 8 bytes a field, height 1, width the number of samples, dense).  Values
+    are converted to float64 (integer contact states too).
+    """
+    prefix, at, step = _cloud_template(tuple(name for name, _ in columns))
+    n = len(columns[0][1]) if columns else 0
+    block = np.empty((n, len(columns)), dtype='<f8')
+    for i, (_, values) in enumerate(columns):
+        block[:, i] = values
+    buf = bytearray(prefix)
+    struct.pack_into('<iI', buf, at['sec'], *stamp)
+    struct.pack_into('<I', buf, at['width'], n)
+    struct.pack_into('<I', buf, at['row_step'], step * n)
+    buf += struct.pack('<I', step * n)
+    buf += block.tobytes()
+    buf += b'\x01'
+    return bytes(buf)
 
 
 def _cdr_string(text):
@@ -260,23 +541,38 @@ class BagWriter:
 
     Parameters
     ----------
-    path : output ``.mcap`` file (parent folders are created).
+    path : output ``.mcap`` file, or the bag directory for ``layout`` 'rosbag2' (parent
+        folders are created).
     metadata : {name: {key: str}} MCAP metadata records (e.g. the model configuration).
     flush_period : wall seconds between forced chunk flushes.
     chunk_size : bytes after which a chunk is finished anyway.
-    overwrite : replace an existing file (else :class:`BagError` if ``path`` exists).
+    overwrite : replace an existing bag (else :class:`BagError` if ``path`` exists).  A bag
+        directory is replaced only if it holds nothing but ``metadata.yaml`` and ``.mcap``
+        files (those are removed; anything else is refused, never deleted).
+    compression : 'none' or 'zstd' (chunk compression).
+    layout : 'mcap' (a bare file) or 'rosbag2' (a bag directory; see the module docstring).
 
     ``messages`` and ``bytes`` (message data) count what the bag holds; after a failure
     they are those of the file as it was closed.  ``error`` is None or the reason of the
-    failure, ``kept`` says what the file holds then.
+    failure, ``kept`` says what the file holds then.  ``file`` is the ``.mcap`` file (``path``
+    itself for a bare file).
     """
+
+    LAYOUTS = ('mcap', 'rosbag2')
+    COMPRESSIONS = {'none': CompressionType.NONE, 'zstd': CompressionType.ZSTD}
 
     CHECKPOINTS = 3
     MAX_LOSS = 1 << 20
 
     def __init__(self, path, metadata=None, flush_period=1.0, chunk_size=4 * 1024 * 1024,
-                 overwrite=True):
+                 overwrite=True, compression='none', layout='mcap'):
+        if layout not in self.LAYOUTS or compression not in self.COMPRESSIONS:
+            raise BagError(f'layout {layout!r} or compression {compression!r} unknown; '
+                           f'allowed: {self.LAYOUTS}, {tuple(self.COMPRESSIONS)}')
         self.path = Path(path)
+        self.layout = layout
+        self.compression = compression
+        self.file = self.path / f'{self.path.name}_0.mcap' if layout == 'rosbag2' else self.path
         self.flush_period = flush_period
         self.messages = 0
         self.bytes = 0
@@ -303,9 +599,11 @@ class BagWriter:
                  | (os.O_TRUNC if overwrite else os.O_EXCL))
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            self._sink = _Sink(os.open(self.path, flags, 0o666))
+            if layout == 'rosbag2':
+                self._make_directory(overwrite)
+            self._sink = _Sink(os.open(self.file, flags, 0o666))
             os.set_blocking(self._sink.fd, True)
-            self._writer = Writer(self._sink, compression=CompressionType.NONE,
+            self._writer = Writer(self._sink, compression=self.COMPRESSIONS[compression],
                                   chunk_size=chunk_size)
             self._writer.start(profile='ros2', library='gear_dyn_ros')
             for name, data in (metadata or {}).items():
@@ -322,6 +620,35 @@ class BagWriter:
             else:
                 self.kept = 'nothing (not opened)'
             raise BagError(f'cannot open {self.path}: {self.error}') from None
+
+    # -- the bag directory ---------------------------------------------------------------
+    def _make_directory(self, overwrite):
+        """Create the bag directory; with ``overwrite``, empty an existing bag directory."""
+        try:
+            os.mkdir(self.path)
+            return
+        except FileExistsError:
+            if not overwrite:
+                raise BagError(f'cannot open {self.path}: exists') from None
+        if not self.path.is_dir() or self.path.is_symlink():
+            raise BagError(f'cannot open {self.path}: exists and is not a bag directory')
+        entries = list(self.path.iterdir())
+        others = [e.name for e in entries if not (e.is_file() and (
+            e.name == 'metadata.yaml' or e.suffix == '.mcap'))]
+        if others:
+            raise BagError(f'cannot open {self.path}: not replaced, it holds more than a bag '
+                           f'({", ".join(sorted(others)[:3])})')
+        for entry in entries:
+            entry.unlink()
+
+    def _write_directory_metadata(self):
+        """Write ``metadata.yaml`` of a bag directory (whole or not at all: tmp + rename)."""
+        if self.layout != 'rosbag2':
+            return
+        tmp = self.path / '.metadata.yaml.tmp'
+        with open(tmp, 'w') as fh:
+            fh.write(self._rosbag2_metadata())
+        os.replace(tmp, self.path / 'metadata.yaml')
 
     # -- failure handling ---------------------------------------------------------------
     def _checkpoint(self):
@@ -417,6 +744,10 @@ class BagWriter:
                 self.kept = ('nothing written, file handle closed' if not self._sink.on_disk
                              else 'file handle closed; the file may end in a torn record')
         self._close_file()
+        try:
+            self._write_directory_metadata()
+        except OSError as exc:
+            self.kept += f'; metadata.yaml not written ({_reason(exc)})'
         raise BagError(f'{self.error} writing {self.path}; {self.kept}') from None
 
     def _close_file(self):
@@ -430,8 +761,12 @@ class BagWriter:
                            + (f' after an error: {self.error}' if self.error else ''))
 
     # -- writing ------------------------------------------------------------------------
-    def add_topic(self, topic, msg_type, qos='sensor'):
-        """Register a topic of type ``pkg/msg/Type``; returns its channel id."""
+    def add_topic(self, topic, msg_type, qos='sensor', depth=None):
+        """
+        Register a topic of type ``pkg/msg/Type``; returns its channel id.
+
+        ``qos`` and ``depth`` give the offered QoS profile recorded with it (:func:`qos_yaml`).
+        """
         self._check_open()
         if topic in self._channels:
             return self._channels[topic]
@@ -439,18 +774,18 @@ class BagWriter:
         try:
             if msg_type not in self._schemas:
                 text = message_definition(msg_type)
-                encoder = serialize_dynamic(msg_type, text)[msg_type]
+                cdr = CdrEncoder(msg_type, text)
                 self._schemas[msg_type] = self._writer.register_schema(
                     name=msg_type, encoding='ros2msg', data=text.encode())
-                self._encoders[msg_type] = encoder
+                self._encoders[msg_type] = cdr
             cid = self._writer.register_channel(
                 topic=topic, message_encoding='cdr', schema_id=self._schemas[msg_type],
-                metadata={'offered_qos_profiles': QOS[qos],
+                metadata={'offered_qos_profiles': qos_yaml(qos, depth),
                           'topic_type_hash': type_hash(msg_type)})
         except Exception as exc:  # noqa: B902 - a registration touches no file before a flush
             self._fail(exc, intact=not isinstance(exc, OSError))
         self._channels[topic] = cid
-        self._topics[topic] = {'type': msg_type, 'count': 0, 'qos': qos}
+        self._topics[topic] = {'type': msg_type, 'count': 0, 'qos': qos_yaml(qos, depth)}
         self._torn = False
         return cid
 
@@ -497,6 +832,10 @@ class BagWriter:
         self._last_flush = time.monotonic()
         self._checkpoint()
         self._torn = False
+        try:
+            self._write_directory_metadata()
+        except OSError as exc:
+            self._fail(exc)
 
     @property
     def size(self):
@@ -509,17 +848,18 @@ class BagWriter:
         lines = ['rosbag2_bagfile_information:', '  version: 9', '  storage_identifier: mcap',
                  f'  duration:\n    nanoseconds: {duration}',
                  f'  starting_time:\n    nanoseconds_since_epoch: {start}',
-                 f'  message_count: {self.messages}', '  topics_with_message_count:']
+                 f'  message_count: {self.messages}',
+                 '  topics_with_message_count:' + ('' if self._topics else ' []')]
         for topic, info in self._topics.items():
-            qos = QOS[info['qos']].replace('\n', '\n          ').rstrip()
+            qos = info['qos'].replace('\n', '\n          ').rstrip()
             lines += ['    - topic_metadata:', f'        name: {topic}',
                       f"        type: {info['type']}", '        serialization_format: cdr',
                       f'        offered_qos_profiles:\n          {qos}',
                       f"        type_description_hash: {type_hash(info['type'])}",
                       f"      message_count: {info['count']}"]
         lines += ['  compression_format: ""', '  compression_mode: ""',
-                  '  relative_file_paths:', f'    - {self.path.name}',
-                  '  files:', f'    - path: {self.path.name}',
+                  '  relative_file_paths:', f'    - {self.file.name}',
+                  '  files:', f'    - path: {self.file.name}',
                   f'      starting_time:\n        nanoseconds_since_epoch: {start}',
                   f'      duration:\n        nanoseconds: {duration}',
                   f'      message_count: {self.messages}', '  custom_data: ~',
@@ -548,3 +888,10 @@ class BagWriter:
             self._fail(exc)
         self.kept = f'closed ({self.messages} messages)'
         self._close_file()
+        try:
+            self._write_directory_metadata()
+        except OSError as exc:
+            self.error = _reason(exc)
+            self.kept += f'; metadata.yaml not written ({self.error})'
+            raise BagError(f'{self.error} writing {self.path}/metadata.yaml; the .mcap file is '
+                           'complete') from None

@@ -256,12 +256,27 @@ NODE = _table(
               'is 0.0', default=0.2, low=1e-4, high=10.0),
     ParamSpec('publish_clock', 'bool', '', 'Publish /clock (simulated time, ~100 Hz)',
               default=True, read_only=True),
-    ParamSpec('record.path', 'str', '', 'MCAP bag to write; empty: no recording. Settable '
+    ParamSpec('record.path', 'str', '', 'Bag to write (a file or a directory, see '
+              'record.format); empty: no recording. Settable '
               'while not recording, then ~/start_recording', default=''),
     ParamSpec('record.overwrite', 'bool', '', 'Replace an existing record.path (false: '
               'refused, exit status 2 at start)', default=False),
     ParamSpec('record.flush_period', 'float', 's', 'Wall seconds between bag chunk flushes',
               default=1.0, low=0.05, high=60.0, read_only=True),
+    ParamSpec('poincare_rate', 'float', 'Hz', 'Poincare points published on ~/poincare per '
+              'wall second on average, chosen at random among the section crossings (0.0: '
+              'none)', default=100.0, low=0.0, high=10000.0),
+    ParamSpec('drive.topic', 'str', '', 'sensor_msgs/JointState topic whose velocity (rad/s) '
+              'and effort (N m) of drive.joint drive the pinion (a motor node, an encoder '
+              "bridge); '' for none", default='', read_only=True),
+    ParamSpec('drive.joint', 'str', '', "Joint of drive.topic that drives the pinion; '' for "
+              'the first', default='', read_only=True),
+    ParamSpec('record.format', 'choice', '', "'mcap': one MCAP file at record.path; "
+              "'rosbag2': a bag directory at record.path (metadata.yaml and an .mcap file, as "
+              'ros2 bag record -s mcap writes it)', choices=('mcap', 'rosbag2'),
+              default='mcap'),
+    ParamSpec('record.compression', 'choice', '', "MCAP chunk compression: 'none' or 'zstd'",
+              choices=('none', 'zstd'), default='none'),
 )
 
 

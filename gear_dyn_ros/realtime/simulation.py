@@ -53,7 +53,7 @@ earlier ones would hold for no time at all), so a burst of past entries costs on
 change.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 import math
 
 import numpy as np
@@ -88,7 +88,10 @@ class Output:
     ``time`` (s, simulated) of every sample, ``dte`` lambda (m), ``dte_rate`` its rate
     (m/s), ``contact`` (+1, 0, -1),
     ``force`` F_n (N); joint state at the last sample: pinion and gear angle (rad), speed
-    (rad/s), torque (N m).
+    (rad/s), torque (N m).  ``section``: indices of the samples on the Poincare section (mesh
+    phase index 0 of the sample grid, the Poincare phase; mesh-sampled regime only: below
+    W_low the samples are not on the grid), ``section_omega`` the frequency ratio W each of
+    them was computed at.
     """
 
     time: np.ndarray
@@ -99,6 +102,8 @@ class Output:
     angle: tuple
     speed: tuple
     torque: tuple
+    section: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    section_omega: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
 def _finite(v):
@@ -464,14 +469,20 @@ class RealtimeSimulation:
         w = self.omega_ratio()
         tau0 = self.solver.t
         if w >= self.w_low:
+            first = self.solver.phase_index
             samples = (self.solver.step_direct(n) if direct else
                        self.solver.step(n_samples=n))
-        else:
-            interval = 2.0 * math.pi / (self.w_low * self.samples_per_mesh)
-            samples = self.solver.step_free(n, interval, w)
-        return self._si(samples, tau0)
+            return self._si(samples, tau0, first, w)
+        interval = 2.0 * math.pi / (self.w_low * self.samples_per_mesh)
+        return self._si(self.solver.step_free(n, interval, w), tau0)
 
-    def _si(self, samples, tau0):
+    def _si(self, samples, tau0, first=None, w=0.0):
+        """
+        SI arrays of ``samples`` and the indices of those on the Poincare section.
+
+        ``first``: the grid index before the first sample (mesh-sampled: sample k is at
+        index first + k + 1 modulo samples_per_mesh); None off the grid (time-sampled).
+        """
         sc = self.scales
         t = self.time + (samples.tau - tau0) / sc.omega_n
         omega_p = self.speed * math.pi / 30.0
@@ -479,8 +490,11 @@ class RealtimeSimulation:
             self.pinion_angle += omega_p * (t[-1] - self.time)
             self.time = float(t[-1])
         b = sc.half_backlash
+        spm = self.samples_per_mesh
+        section = (np.zeros(0, np.int64) if first is None else
+                   np.arange((-first - 1) % spm, t.size, spm, dtype=np.int64))
         return (t, samples.dte * b, samples.dte_rate * b * sc.omega_n, samples.contact,
-                samples.force * sc.k0 * b)
+                samples.force * sc.k0 * b, section, np.full(section.size, w))
 
     def _due(self, t_apply):
         """Return the samples until the first scheduled entry applies, from the state."""
@@ -550,7 +564,8 @@ class RealtimeSimulation:
                 if t_grid > target:
                     break
                 tau0 = self.solver.t
-                parts.append(self._si(self.solver.align(w), tau0))
+                aligned = self.solver.align(w)
+                parts.append(self._si(aligned, tau0, self.solver.phase_index - 1, w))
                 samples_left -= 1
                 steps_left -= self._steps_per_sample()[1]
                 if samples_left <= 0 or steps_left <= 0:
@@ -608,8 +623,11 @@ class RealtimeSimulation:
     def _output(self, parts):
         if not parts:
             parts = [(np.empty(0), np.empty(0), np.empty(0), np.empty(0, np.int8),
-                      np.empty(0))]
-        t, dte, rate, contact, force = (np.concatenate(c) for c in zip(*parts))
+                      np.empty(0), np.zeros(0, np.int64), np.empty(0))]
+        offsets = np.cumsum([0] + [part[0].size for part in parts[:-1]])
+        section = np.concatenate([part[5] + off for part, off in zip(parts, offsets)])
+        section_omega = np.concatenate([part[6] for part in parts])
+        t, dte, rate, contact, force = (np.concatenate(c) for c in list(zip(*parts))[:5])
         sc = self.scales
         b = sc.half_backlash
         sign = -1.0 if self.direction < 0 else 1.0
@@ -627,7 +645,8 @@ class RealtimeSimulation:
         gear_speed = (sc.pitch_p * omega_p - rel_rate) / sc.pitch_g
         mesh_torque = -sign * sc.r_g * (force[-1] if force.size else 0.0)
         return Output(t, dte, rate, contact, force, (self.pinion_angle, gear_angle),
-                      (omega_p, gear_speed), (sign * self.torque, mesh_torque))
+                      (omega_p, gear_speed), (sign * self.torque, mesh_torque), section,
+                      section_omega)
 
     def describe(self):
         """Plain-data description of the model in use (for bags and diagnostics)."""

@@ -3,13 +3,24 @@
 
 A steady wall timer drives :class:`gear_dyn_ros.realtime.simulation.RealtimeSimulation`: each tick
 advances simulated time by the measured wall time x ``real_time_factor`` in one kernel
-call and publishes every sample of that interval, batched, stamped in simulated time.
+call and publishes every sample of that interval in one message (``~/samples``,
+sensor_msgs/PointCloud2), a summary of the tick (``~/summary``), some Poincare points
+(``~/poincare``, at ``poincare_rate`` per wall second) and the joint state, all stamped in
+simulated time and in SI units (:mod:`gear_dyn_ros.ros.outputs`).
 
-Topics, their types and QoS, and what is recorded come from the one table
+Topics, their types, QoS, rates and fields, and what is recorded come from the one table
 :data:`gear_dyn_ros.core.streams.TOPICS`; parameters from
-:data:`gear_dyn_ros.core.params.NODE` (:mod:`gear_dyn_ros.ros.parameters`).  ``backlash``
+:data:`gear_dyn_ros.core.params.NODE` (:data:`PARAMETERS`,
+through :mod:`gear_dyn_ros.ros.parameters`, with ranges in the descriptors).  ``backlash``
 and ``damping_ratio`` are declared with the gear-pair file's values (``ros2 param get``
 shows the value in use); a parameter file or ``-p`` sets them from the start instead.
+
+Inputs: ``~/cmd`` (std_msgs/Float64MultiArray, rpm and N m: ``[speed, torque]`` or
+schedules, see :meth:`SimNode.on_cmd`) and, with ``drive.topic`` set, a
+sensor_msgs/JointState drive in SI units (:mod:`gear_dyn_ros.ros.drive`).  Refused inputs
+are counted in ``/diagnostics`` (``rejected_commands``, ``rejected_drive``) and logged
+(throttled); the simulation goes on.  ``/diagnostics`` names the gear pair as
+``hardware_id`` (the file's ``name``, else the ``gear_pair`` parameter).
 
 ``use_sim_time``: accepted, at start and at run time, and it changes nothing of the
 simulation.  This node is the source of simulated time, so its timers run on the steady
@@ -21,10 +32,13 @@ and parameter-event stamps) to ``/clock``.
 Recording: ``record.path`` at start, or set at run time and then ``~/start_recording``
 (std_srvs/Trigger; ``record.path`` is a parameter rather than a request field because no
 standard service type on PyPI carries a string request, and a parameter shows the path with
-``ros2 param get``); ``~/stop_recording`` (std_srvs/Trigger) closes the bag.  An existing
-``record.path`` is refused (at start: exit status 2) unless ``record.overwrite`` is true;
-``record.path`` cannot change while recording.  A recording that fails (disk full, file-size
-limit, a directory or a device as the path) ends with one error line in the log, ERROR in
+``ros2 param get``); ``~/stop_recording`` (std_srvs/Trigger) closes the bag.
+``record.format`` picks a bare ``.mcap`` file or a rosbag2 bag directory at the path,
+``record.compression`` zstd chunk compression (:mod:`gear_dyn_ros.bags.writer`).  An
+existing ``record.path`` is refused (at start: exit status 2) unless ``record.overwrite`` is
+true; ``record.path``, ``record.format`` and ``record.compression`` cannot change while
+recording.  A recording that fails (disk full, file-size limit, a directory or a device as
+the path) ends with one error line in the log, ERROR in
 ``/diagnostics`` with the reason and ``failed`` on ``~/recording``; the bag is closed as well
 as it can be (see :mod:`gear_dyn_ros.bags.writer`) and the simulation goes on.  ``~/recording``
 (std_msgs/String, JSON ``{state, path, bytes, messages, reason, time}``, reliable,
@@ -63,22 +77,28 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, qos_profile_sensor_data, QoSProfile,
                        ReliabilityPolicy)
-from rclpy.serialization import serialize_message
 from rclpy.signals import SignalHandlerOptions
-from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import SetBool, Trigger
 
+from .drive import drive_command
+from .outputs import clock_cdr, contact_counts, joint_cdr, poincare_cdr, PoincareSampler
+from .outputs import samples_cdr, summary_cdr
 from .parameters import declare, validated
-from ..bags.writer import BagWriter, message_fields, sample_stream_cdr
+from ..bags.writer import BagWriter, message_fields
 from ..core.config import load_config
 from ..core.errors import ConfigError, GearDynError
 from ..core.params import NODE
 from ..core.settings import SamplingSettings
-from ..core.streams import FLOAT_ARRAY, RECORDED, SAMPLE_STREAMS, TOPICS
+from ..core.streams import RECORDED, TOPICS
 from ..core.timebase import to_ns, to_stamp
 from ..realtime.simulation import RealtimeSimulation
+
+#: Every parameter of sim_node, in declaration order.
+PARAMETERS = NODE
+#: Parameters that name the next bag: fixed while recording.
+RECORD_TARGET = ('record.path', 'record.format', 'record.compression')
 
 # No QoS event handlers: rclpy adds each to the wait set on every spin, which at 100 ticks
 # per second costs more CPU than the simulation itself.
@@ -89,9 +109,7 @@ SHOWN_VALUES = 4
 MAX_TEXT = 300
 STOP_POLL_S = 0.1
 #: Parameters that start from the gear-pair file and change the model at run time.
-MODEL_PARAMETERS = tuple(name for name, spec in NODE.items() if spec.inherit)
-#: Exact CDR bytes of a sample stream, by its message type: (times, values) -> bytes.
-SAMPLE_ENCODERS = {FLOAT_ARRAY: sample_stream_cdr}
+MODEL_PARAMETERS = tuple(name for name, spec in PARAMETERS.items() if spec.inherit)
 
 
 def message_class(msg_type):
@@ -128,19 +146,20 @@ class SimNode(Node):
 
     def __init__(self):
         super().__init__('gear_dyn_sim')
-        p = declare(self, [spec for spec in NODE.values() if not spec.inherit])
+        p = declare(self, [spec for spec in PARAMETERS.values() if not spec.inherit])
         if p['record.path'] and os.path.lexists(p['record.path']) and not p['record.overwrite']:
             raise ConfigError(self.exists_reason(p['record.path']))
         cfg = load_config(p['gear_pair'])
         # backlash, damping_ratio: declared with the file's values, unless overridden.
-        p.update(declare(self, [NODE[name] for name in MODEL_PARAMETERS], cfg))
-        self.params = p = {name: p[name] for name in NODE}
+        p.update(declare(self, [PARAMETERS[name] for name in MODEL_PARAMETERS], cfg))
+        self.params = p = {name: p[name] for name in PARAMETERS}
+        self.hardware_id = str(cfg.get('name') or p['gear_pair'])
         self.sim = RealtimeSimulation(
             cfg, p['initial_speed_rpm'], p['initial_torque_nm'],
             SamplingSettings(samples_per_mesh=p['samples_per_mesh']), p['max_speed_rate'],
             {k: p[k] for k in ('min_speed_rpm', 'max_speed_rpm', 'max_torque_nm')})
         for name in MODEL_PARAMETERS:
-            if p[name] != cfg[NODE[name].inherit]:
+            if p[name] != cfg[PARAMETERS[name].inherit]:
                 self.sim.set_parameter(name, p[name])
         self.sim.advance(0.0)
         self.get_logger().info('warming up the kernels')
@@ -159,7 +178,10 @@ class SimNode(Node):
             elif topic.role == 'subscribe':
                 self.create_subscription(message_class(topic.msg_type), topic.relative,
                                          handlers[topic.key], qos_profile(topic), **QUIET_SUB)
-        self.joint_pub = self.pubs['joint']
+        if p['drive.topic']:
+            self.create_subscription(JointState, p['drive.topic'], self.on_drive,
+                                     qos_profile_sensor_data, **QUIET_SUB)
+        self.poincare = PoincareSampler(p['poincare_rate'])
         self.clock_pub = self.pubs.get('clock')
         self.diag_pub = self.pubs['diagnostics']
         self.events_pub = self.pubs['events']
@@ -172,6 +194,8 @@ class SimNode(Node):
 
         self.paused = False
         self.rejected_commands = 0
+        self.drive_messages = 0
+        self.rejected_drive = 0
         self.rejected_parameters = 0
         self.overruns = 0
         self.ticks = 0
@@ -234,11 +258,14 @@ class SimNode(Node):
                                  'topics': json.dumps(own)}}
         try:
             self.recorder = BagWriter(path, meta, self.params['record.flush_period'],
-                                      overwrite=self.params['record.overwrite'])
+                                      overwrite=self.params['record.overwrite'],
+                                      compression=self.params['record.compression'],
+                                      layout=self.params['record.format'])
             for topic in RECORDED:
                 if topic.role != 'publish' or topic.key in self.pubs:
                     self.recorder.add_topic(self.topic_names[topic.key], topic.msg_type,
-                                            topic.qos)
+                                            topic.qos,
+                                            None if topic.qos == 'sensor' else topic.depth)
             self.recorder.write(self.topic_names['config'], {'data': desc},
                                 to_ns(self.sim.time))
         except Exception as exc:  # noqa: B902 - a recording failure must not stop the node
@@ -362,6 +389,24 @@ class SimNode(Node):
             return
         self.record('cmd', msg, self.sim.clock)
 
+    def on_drive(self, msg):
+        """Follow a drive message (``drive.topic``); a bad one is counted and logged."""
+        try:
+            rpm, torque = drive_command(msg.name, msg.velocity, msg.effort,
+                                        self.params['drive.joint'], self.sim.direction,
+                                        self.sim.torque)
+            self.sim.command(rpm, torque)
+        except ConfigError as exc:
+            self.rejected_drive += 1
+            self.warn_throttled('drive', f'rejected drive message: {short(exc)}')
+            return
+        except Exception as exc:  # noqa: B902 - a bug must not stop the node; shown as one
+            self.rejected_drive += 1
+            self.warn_throttled('drive', 'rejected drive message after an internal error: '
+                                f'{type(exc).__name__}: {short(exc)}', error=True)
+            return
+        self.drive_messages += 1
+
     def on_annotation(self, msg):
         self.record_fields('annotations', {'data': msg.data}, self.sim.clock)
 
@@ -381,6 +426,13 @@ class SimNode(Node):
         sees those refusals as well as the node's own.
         """
         try:
+            # The table first, so that a value out of range is refused with its message
+            # rather than with rclpy's range check behind it (ros/parameters.py).
+            validated(PARAMETERS, parameter_list)
+        except ConfigError as exc:
+            self.parameter_refused(parameter_list, str(exc))
+            return SetParametersResult(successful=False, reason=str(exc))
+        try:
             result = super().set_parameters_atomically(parameter_list)
         except ParameterNotDeclaredException as exc:
             self.parameter_refused(parameter_list, f'not declared: {exc}')
@@ -396,13 +448,13 @@ class SimNode(Node):
     def on_set_parameters(self, params):
         """Check a parameter set (the table's rows, then the node's state); apply it all."""
         try:
-            staged = validated(NODE, params)
+            staged = validated(PARAMETERS, params)
             for i, (name, value) in enumerate(staged):
                 if name in MODEL_PARAMETERS:
                     # The physics limits (load, TE over b) on every flank and torque in use.
                     staged[i] = (name, self.sim.check_parameter(name, value))
-                if name == 'record.path' and self.rec_state == 'recording':
-                    raise ConfigError(f'record.path: cannot change while recording to '
+                if name in RECORD_TARGET and self.rec_state == 'recording':
+                    raise ConfigError(f'{name}: cannot change while recording to '
                                       f'{self.rec_path}; call ~/stop_recording first')
         except ConfigError as exc:
             return SetParametersResult(successful=False, reason=str(exc))
@@ -422,6 +474,8 @@ class SimNode(Node):
                 # Time owed at the old pace is not owed at the new one.
                 self.sim.drop_lag()
                 self.set_rate(value)
+            elif name == 'poincare_rate':
+                self.poincare.rate = value
             self.params[name] = value
         return SetParametersResult(successful=True)
 
@@ -464,47 +518,35 @@ class SimNode(Node):
                                self.sim.time)
         out = self.sim.advance(duration)
         self.ticks += 1
-        n = out.time.size
         # Serialize the whole tick and record it before publishing anything: a signal can
         # invalidate the context between two publishes, and the bag must hold every
-        # stream of a tick or none.
+        # message of a tick or none.  The same exact CDR bytes are published and recorded.
         outgoing = []
-        if n:
-            stamp_ns = to_ns(out.time[0])
-            for topic in SAMPLE_STREAMS:
-                raw = SAMPLE_ENCODERS[topic.msg_type](out.time, getattr(out, topic.key))
-                outgoing.append((self.pubs[topic.key], self.topic_names[topic.key], raw,
-                                 stamp_ns, None))
-            js = JointState()
-            js.header.stamp.sec, js.header.stamp.nanosec = to_stamp(out.time[-1])
-            js.name = ['pinion', 'gear']
-            js.position = list(out.angle)
-            js.velocity = list(out.speed)
-            js.effort = list(out.torque)
-            outgoing.append((self.joint_pub, self.topic_names['joint'], serialize_message(js),
-                             to_ns(out.time[-1]), js))
-            counts = np.bincount(out.contact.astype(np.int64) + 1, minlength=3)
+        if out.time.size:
+            outgoing.append(('samples', samples_cdr(out), to_ns(out.time[0])))
+            for j in self.poincare.pick(wall, out.section):
+                i = out.section[j]
+                outgoing.append(('poincare', poincare_cdr(out.time[i], out.section_omega[j],
+                                                          out.dte[i], out.dte_rate[i]),
+                                 to_ns(out.time[i])))
+            end_ns = to_ns(out.time[-1])
+            counts = contact_counts(out)
+            outgoing.append(('summary', summary_cdr(out, counts, self.sim.omega_ratio(),
+                                                    out.speed[0], self.sim.torque), end_ns))
+            outgoing.append(('joint', joint_cdr(out), end_ns))
             self._window['counts'] += counts
         if self.clock_pub is not None and now - self._last_clock >= 0.01:
             self._last_clock = now
-            clk = Clock()
-            clk.clock.sec, clk.clock.nanosec = to_stamp(self.sim.clock)
-            outgoing.append((self.clock_pub, self.topic_names['clock'], serialize_message(clk),
-                             to_ns(self.sim.clock), clk))
+            outgoing.append(('clock', clock_cdr(self.sim.clock), to_ns(self.sim.clock)))
         if self.rec_state == 'recording':
-            # Exact CDR in the bag: the streams' bytes as they are, rclpy messages through
-            # the bag's encoder (serialize_message leaves padding bytes uninitialized).  A
-            # failure ends the recording, not the tick.
+            # A failure ends the recording, not the tick.
             try:
-                for _, topic, raw, t_ns, msg in outgoing:
-                    if msg is None:
-                        self.recorder.write_raw(topic, raw, t_ns)
-                    else:
-                        self.recorder.write(topic, message_fields(msg), t_ns)
+                for key, raw, t_ns in outgoing:
+                    self.recorder.write_raw(self.topic_names[key], raw, t_ns)
             except Exception as exc:  # noqa: B902 - a recording failure must not stop the node
                 self.recording_failed(exc)
-        for pub, _, raw, _, _ in outgoing:
-            pub.publish(raw)
+        for key, raw, _ in outgoing:
+            self.pubs[key].publish(raw)
         busy = time.monotonic() - now
         if rtf > 0 and busy > self.params['timer_period']:
             self.overruns += 1
@@ -525,6 +567,8 @@ class SimNode(Node):
             'cpu_fraction_of_one_core': w['busy'] / span,
             'overruns': self.overruns, 'ticks': self.ticks,
             'rejected_commands': self.rejected_commands,
+            'drive_topic': self.params['drive.topic'], 'drive_messages': self.drive_messages,
+            'rejected_drive': self.rejected_drive,
             'rejected_parameters': self.rejected_parameters,
             'simulated_time_s': self.sim.clock, 'pinion_speed_rpm': self.sim.speed,
             'pinion_torque_nm': self.sim.torque, 'omega_ratio': self.sim.omega_ratio(),
@@ -552,7 +596,7 @@ class SimNode(Node):
         if not texts:
             texts.append('paused' if self.paused else 'running')
         status = DiagnosticStatus(
-            level=level, name='gear_dyn_sim: simulation', hardware_id='gear_dyn_ros',
+            level=level, name='gear_dyn_sim: simulation', hardware_id=self.hardware_id,
             message='; '.join(texts),
             values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
         arr = DiagnosticArray(status=[status])
