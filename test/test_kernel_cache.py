@@ -72,9 +72,9 @@ def test_an_edit_of_the_law_reaches_the_cached_kernels_that_call_it(tmp_path):
 
     law = tree / 'gear_dyn_ros' / 'engine' / 'law.py'
     text = law.read_text()
-    term = 'acc += (coef[crow, t]'
+    term = 'acc += coef[crow, t]'
     assert text.count(term) == 1
-    law.write_text(text.replace(term, 'acc += (0.0 * coef[crow, t]'))
+    law.write_text(text.replace(term, 'acc += 0.0 * coef[crow, t]'))
     edited = probe(tree)
     assert edited['misses'] > 0
     # Every coefficient of x' = A x + b evaluates to 0 now: the state stands still.

@@ -104,10 +104,10 @@ class Packed:
         entry = step_rows(self.n) - 2
         first = self.meta[self.meta[M_START] + entry]
         last = self.meta[self.meta[M_START] + entry + 1]
-        terms = self.meta[self.meta[M_TERMS]:].reshape(-1, 2)
+        terms = self.meta[self.meta[M_TERMS]:].reshape(3, -1)
         total = 0.0
         for t in range(first, last):
-            p, q = terms[t]
+            p, q = terms[1, t], terms[2, t]
             total += self.coef[rows + 2, t] * pool[p] * pool[q]
         return float(total)
 
@@ -205,11 +205,11 @@ class Builder:
         index = {key: p for p, key in enumerate(leaves)}
         terms = []
         starts = [0]
-        for value, rate in self.entries:
+        for e, (value, rate) in enumerate(self.entries):
             for pair in dict.fromkeys([*value.terms, *rate.terms]):
                 c0, c1 = value.terms.get(pair, 0.0), rate.terms.get(pair, 0.0)
                 if c0 != 0.0 or c1 != 0.0:
-                    terms.append((index[pair[0]], index[pair[1]], c0, c1))
+                    terms.append((e, index[pair[0]], index[pair[1]], c0, c1))
             starts.append(len(terms))
         pool = list(leaves.values())
         pool += [Series()] * (-len(pool) % 4)
@@ -221,9 +221,9 @@ class Builder:
         coef0[:rows, :1 + 2 * harm] = coef_p
         coef0[rows, :n] = self.g
         coef0[rows + 1, :nb - 1] = self.thresholds
-        coef0[rows + 2, :len(terms)] = [t[2] for t in terms]
-        coef1[rows + 2, :len(terms)] = [t[3] for t in terms]
-        tables = [nh, self.tie_up, starts, [i for t in terms for i in t[:2]]]
+        coef0[rows + 2, :len(terms)] = [t[3] for t in terms]
+        coef1[rows + 2, :len(terms)] = [t[4] for t in terms]
+        tables = [nh, self.tie_up, starts, [t[k] for k in range(3) for t in terms]]
         offsets = np.cumsum([M_SIZE] + [len(t) for t in tables])
         meta = np.zeros(offsets[-1], dtype=np.int64)
         meta[[M_N, M_BRANCHES, M_ROWS, M_HARM, M_FOLD, M_TOP, M_ENTRIES]] = (

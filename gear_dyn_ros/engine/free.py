@@ -14,7 +14,7 @@ from .law import (bounds, branch_of, eval_output, eval_terms, HELD, indicator, i
                   O_TAU, OK, output_value, step_base, step_rows, TURN, V_END, V_HOLD, V_MID,
                   V_RCOS, V_ROTC, V_ROTS, V_RSIN, V_START, X_BRANCH, X_STATE, X_TAU)
 from .rk4 import crossing_step
-from .steps import rk4_block, rk4_state2
+from .steps import rk4_block, rk4_cols2
 
 
 @kernel
@@ -69,7 +69,7 @@ def run_free(x, phase, phase0, n_samples, n_steps, h, w, coef, meta, out, acc):
                     vals[V_MID, r] = vals[V_START, r]
                     vals[V_END, r] = vals[V_START, r]
             if n == 2:
-                rk4_state2(y, nxt, h, base, vals, V_START, V_MID, V_END)
+                rk4_cols2(y, nxt, 0, 1, h, base, vals, V_START, V_MID, V_END)
             else:
                 rk4_block(y, nxt, 1, h, base, vals, V_START, V_MID, V_END, blk)
             u1 = -vals[V_END, base + rows - 2]

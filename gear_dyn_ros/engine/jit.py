@@ -96,7 +96,7 @@ def kernel(func=None, *, refcount=True):
     if func is None:
         return functools.partial(kernel, refcount=refcount)
     with _cache_dir_set():
-        dispatcher = njit(cache=True, _nrt=refcount, error_model='numpy')(func)
+        dispatcher = njit(cache=True, _nrt=refcount)(func)
     template = dispatcher.get_call_template
 
     def get_call_template(args, kws):

@@ -27,7 +27,7 @@ from .law import (B_BEST, B_MACRO, B_REST, bounds, branch_of, eval_output, eval_
                   new_workspace, NONFINITE, O_BRANCH, O_OUT, O_STATE, O_TAU, OK, S_GRAZING, S_MAX,
                   S_MIN, S_SWITCHES, S_TIME, step_base, step_rows, V_END, V_HOLD, V_MID, V_START,
                   X_BRANCH, X_INDEX, X_STATE, X_TAU)
-from .steps import rk4_at, rk4_block
+from .steps import rk4_at, rk4_block, rk4_cols2
 
 MAX_SWITCHES_PER_STEP = 8
 
@@ -91,6 +91,7 @@ def build_step_maps(n_steps, substeps, phase0, w, coef, meta):
     maps = np.empty((nb, n_steps, n, cols))
     grid = np.empty((n_steps + 1, 1 + 3 * nb * (n + 1)))
     blocks = np.empty((nb, n, cols))
+    flat = blocks.reshape(nb * n, cols)
     s0, s1, s2 = V_START, V_MID, V_END
     eval_terms(phase0, FRESH, 0, rows, coef, meta, vals, s0)
     for k in range(n_steps):
@@ -104,8 +105,11 @@ def build_step_maps(n_steps, substeps, phase0, w, coef, meta):
             eval_terms(phase0 + 0.5 * dphi * (i0 + 1), FRESH, 0, rows, coef, meta, vals, s1)
             eval_terms(phase0 + 0.5 * dphi * (i0 + 2), FRESH, 0, rows, coef, meta, vals, s2)
             for b in range(nb):
-                rk4_block(blocks[b], blocks[b], cols, h, step_base(b, n), vals, s0, s1, s2,
-                          blk)
+                if n == 2:
+                    rk4_cols2(flat, flat, 2 * b, cols, h, step_base(b, n), vals, s0, s1, s2)
+                else:
+                    rk4_block(blocks[b], blocks[b], cols, h, step_base(b, n), vals, s0, s1, s2,
+                              blk)
             s0, s2 = s2, s0
         for b in range(nb):
             for i in range(n):

@@ -39,34 +39,46 @@ DOPRI_END = 5
 
 
 @kernel(refcount=False)
-def rk4_state2(src, dst, dt, base, vals, s0, s1, s2):
+def rk4_cols2(src, dst, row, m, dt, base, vals, s0, s1, s2):
     """
-    :func:`rk4_block` for n = 2, state column only, in scalars (the same arithmetic).
+    :func:`rk4_block` for n = 2, in scalars (the same arithmetic, column by column).
 
-    Callers on hot paths call it directly: a call of the general :func:`rk4_block` costs
-    more than this whole step.
+    The block is rows ``row``, ``row + 1`` of ``src`` and ``dst`` (so that a table of
+    blocks needs no views).  Callers on hot paths call it directly: a call of the general
+    :func:`rk4_block` costs more than this whole step.
     """
-    c = src.shape[1] - 1
-    x0 = src[0, c]
-    x1 = src[1, c]
+    cols = src.shape[1]
+    i0 = row
+    i1 = row + 1
     r = base
     a = 0.5 * dt
-    k10 = vals[s0, r] * x0 + vals[s0, r + 1] * x1 + vals[s0, r + 2]
-    k11 = vals[s0, r + 3] * x0 + vals[s0, r + 4] * x1 + vals[s0, r + 5]
-    y0 = x0 + a * k10
-    y1 = x1 + a * k11
-    k20 = vals[s1, r] * y0 + vals[s1, r + 1] * y1 + vals[s1, r + 2]
-    k21 = vals[s1, r + 3] * y0 + vals[s1, r + 4] * y1 + vals[s1, r + 5]
-    y0 = x0 + a * k20
-    y1 = x1 + a * k21
-    k30 = vals[s1, r] * y0 + vals[s1, r + 1] * y1 + vals[s1, r + 2]
-    k31 = vals[s1, r + 3] * y0 + vals[s1, r + 4] * y1 + vals[s1, r + 5]
-    y0 = x0 + dt * k30
-    y1 = x1 + dt * k31
-    k40 = vals[s2, r] * y0 + vals[s2, r + 1] * y1 + vals[s2, r + 2]
-    k41 = vals[s2, r + 3] * y0 + vals[s2, r + 4] * y1 + vals[s2, r + 5]
-    dst[0, c] = x0 + dt / 6.0 * (k10 + 2.0 * k20 + 2.0 * k30 + k40)
-    dst[1, c] = x1 + dt / 6.0 * (k11 + 2.0 * k21 + 2.0 * k31 + k41)
+    # The coefficients once, into registers (stores to dst could alias vals otherwise).
+    p00, p01, p02 = vals[s0, r], vals[s0, r + 1], vals[s0, r + 2]
+    p10, p11, p12 = vals[s0, r + 3], vals[s0, r + 4], vals[s0, r + 5]
+    q00, q01, q02 = vals[s1, r], vals[s1, r + 1], vals[s1, r + 2]
+    q10, q11, q12 = vals[s1, r + 3], vals[s1, r + 4], vals[s1, r + 5]
+    e00, e01, e02 = vals[s2, r], vals[s2, r + 1], vals[s2, r + 2]
+    e10, e11, e12 = vals[s2, r + 3], vals[s2, r + 4], vals[s2, r + 5]
+    for c in range(cols - m, cols):
+        aff = 1.0 if c == cols - 1 else 0.0
+        x0 = src[i0, c]
+        x1 = src[i1, c]
+        k10 = p00 * x0 + p01 * x1 + aff * p02
+        k11 = p10 * x0 + p11 * x1 + aff * p12
+        y0 = x0 + a * k10
+        y1 = x1 + a * k11
+        k20 = q00 * y0 + q01 * y1 + aff * q02
+        k21 = q10 * y0 + q11 * y1 + aff * q12
+        y0 = x0 + a * k20
+        y1 = x1 + a * k21
+        k30 = q00 * y0 + q01 * y1 + aff * q02
+        k31 = q10 * y0 + q11 * y1 + aff * q12
+        y0 = x0 + dt * k30
+        y1 = x1 + dt * k31
+        k40 = e00 * y0 + e01 * y1 + aff * e02
+        k41 = e10 * y0 + e11 * y1 + aff * e12
+        dst[i0, c] = x0 + dt / 6.0 * (k10 + 2.0 * k20 + 2.0 * k30 + k40)
+        dst[i1, c] = x1 + dt / 6.0 * (k11 + 2.0 * k21 + 2.0 * k31 + k41)
 
 
 @kernel(refcount=False)
@@ -110,8 +122,8 @@ def rk4_at(src, dst, m, phase, dt, branch, w, coef, meta, vals, blk, have_start)
     eval_block(phase + 0.5 * w * dt, branch, False, coef, meta, vals, V_MID)
     eval_block(phase + w * dt, branch, True, coef, meta, vals, V_END)
     n = meta[M_N]
-    if n == 2 and m == 1:
-        rk4_state2(src, dst, dt, step_base(branch, n), vals, V_START, V_MID, V_END)
+    if n == 2:
+        rk4_cols2(src, dst, 0, m, dt, step_base(branch, n), vals, V_START, V_MID, V_END)
     else:
         rk4_block(src, dst, m, dt, step_base(branch, n), vals, V_START, V_MID, V_END, blk)
 
