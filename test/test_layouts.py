@@ -4,7 +4,11 @@ The PlotJuggler and Foxglove layouts in config/ parse and name only what sim_nod
 Every topic a layout refers to must be a topic of :data:`gear_dyn_ros.core.streams.TOPICS`
 (under the node's default name), and every field a field of that topic's table row: for
 ``~/summary`` (a JointState used as a named array) a name of SUMMARY_FIELDS, and for
-Foxglove's ``.position[i]`` the index of the name its label gives.
+Foxglove's ``.position[i]`` the index of the name its label gives.  Neither app runs
+here (PlotJuggler is a Qt application, Foxglove an Electron one, neither on PyPI), so the
+files are also checked against the rules of the apps' own loaders, read from their sources
+(cited at each check): every plot reached by PlotJuggler's splitter walk, only keys of
+Foxglove's Plot panel config.
 """
 
 import json
@@ -66,6 +70,56 @@ def test_plotjuggler_layout_parses_and_names_only_existing_topics_and_fields():
     assert topics and all(t in NAMES for t in topics)
 
 
+def restore_splitter(elem):
+    """
+    Walk a DockSplitter as PlotJuggler's loader does; return the plot elements it restores.
+
+    The rules of PlotDocker::restoreSplitter and PlotWidget::xmlLoadState
+    (facontidavide/PlotJuggler at ddcbd05, plotjuggler_app/plot_docker.cpp and
+    plotwidget.cpp): an orientation not starting with '|' or '-' restores nothing; ``count``
+    widgets are split off and ``sizes`` is indexed 0..count-1 (fewer sizes is out of range
+    in Qt); the children are taken in order as DockArea (its first ``plot``) or DockSplitter
+    and anything else ends the walk silently; a plot is TimeSeries or XYPlot.
+    """
+    orientation = elem.get('orientation', '')
+    assert orientation[:1] in ('|', '-'), f'DockSplitter orientation {orientation!r}'
+    count = int(elem.get('count'))
+    children = list(elem)
+    assert count == len(children) >= 1, f'count {count} for {len(children)} children'
+    sizes = [float(v) for v in elem.get('sizes').split(';')]
+    assert len(sizes) == count and abs(sum(sizes) - 1.0) < 1e-9 and min(sizes) > 0, sizes
+    plots = []
+    for child in children:
+        assert child.tag in ('DockArea', 'DockSplitter'), child.tag
+        if child.tag == 'DockSplitter':
+            plots += restore_splitter(child)
+            continue
+        plot = child.find('plot')
+        assert plot is not None and child.get('name'), 'a DockArea needs a name and a plot'
+        assert plot.get('mode') in ('TimeSeries', 'XYPlot'), plot.get('mode')
+        plots.append(plot)
+    return plots
+
+
+def test_plotjuggler_layout_follows_the_rules_of_plotjugglers_loader():
+    """Every plot of the file is reached by the loader's walk; none is silently dropped."""
+    root = ET.parse(CONFIG / 'plotjuggler_layout.xml').getroot()
+    restored = []
+    tabs = root.find('tabbed_widget').findall('Tab')
+    assert tabs
+    for tab in tabs:
+        containers = tab.findall('Container')
+        assert len(containers) == int(tab.get('containers')) >= 1
+        for container in containers:
+            restored += restore_splitter(container.find('DockSplitter'))
+    assert restored == root.findall('.//plot')
+    for plot in restored:
+        for curve in plot.findall('curve'):
+            assert re.fullmatch('#[0-9a-f]{6}', curve.get('color')), curve.get('color')
+            if plot.get('mode') == 'XYPlot':  # merged XY: both series named
+                assert curve.get('curve_x') and curve.get('curve_y')
+
+
 def test_foxglove_layout_parses_and_names_only_existing_topics_and_fields():
     layout = json.loads((CONFIG / 'foxglove_layout.json').read_text())
     configs = layout['configById']
@@ -95,6 +149,48 @@ def test_foxglove_layout_parses_and_names_only_existing_topics_and_fields():
             else:
                 assert topic.key == 'poincare' and field in {f.path for f in POINCARE_FIELDS}
     assert xy == 1
+
+
+# Foxglove's Plot panel config (PlotConfig, PlotPath, PlotXAxisVal in the open-source
+# Foxglove Studio, kept by its fork Lichtblick-Suite/lichtblick at ed46b10,
+# packages/suite-base/src/panels/Plot/config.ts) and the panel-title key
+# (util/layout.ts: PANEL_TITLE_CONFIG_KEY = 'foxglovePanelTitle').
+PLOT_REQUIRED = {'paths', 'showLegend', 'legendDisplay', 'showPlotValuesInLegend',
+                 'showXAxisLabels', 'showYAxisLabels', 'isSynced', 'xAxisVal',
+                 'sidebarDimension'}
+PLOT_OPTIONAL = {'minXValue', 'maxXValue', 'minYValue', 'maxYValue', 'xAxisPath',
+                 'followingViewWidth', 'foxglovePanelTitle'}
+PATH_KEYS = ({'value', 'enabled', 'timestampMethod'},
+             {'color', 'label', 'showLine', 'lineSize'})
+
+
+def test_foxglove_layout_uses_only_the_keys_of_foxgloves_plot_config():
+    layout = json.loads((CONFIG / 'foxglove_layout.json').read_text())
+    assert {'configById', 'globalVariables', 'userNodes', 'playbackConfig',
+            'layout'} <= set(layout)
+
+    def check_tree(node):
+        if isinstance(node, str):
+            return
+        assert set(node) <= {'first', 'second', 'direction', 'splitPercentage'}, node
+        assert node['direction'] in ('row', 'column') and 0 < node['splitPercentage'] < 100
+        check_tree(node['first'])
+        check_tree(node['second'])
+
+    check_tree(layout['layout'])
+    for pid, cfg in layout['configById'].items():
+        keys = set(cfg)
+        assert PLOT_REQUIRED <= keys <= PLOT_REQUIRED | PLOT_OPTIONAL, (pid, keys)
+        assert cfg['foxglovePanelTitle'], pid
+        assert cfg['legendDisplay'] in ('floating', 'top', 'left', 'none')
+        assert cfg['xAxisVal'] in ('timestamp', 'index', 'custom', 'currentCustom')
+        assert ('xAxisPath' in cfg) == (cfg['xAxisVal'] == 'custom')
+        if 'xAxisPath' in cfg:
+            assert set(cfg['xAxisPath']) == {'value', 'enabled'}
+        for path in cfg['paths']:
+            assert PATH_KEYS[0] <= set(path) <= PATH_KEYS[0] | PATH_KEYS[1], path
+            assert path['timestampMethod'] in ('receiveTime', 'headerStamp')
+            assert re.fullmatch('#[0-9a-f]{6}', path.get('color', '#000000'))
 
 
 @pytest.mark.parametrize('name', ['plotjuggler_layout.xml', 'foxglove_layout.json'])

@@ -703,3 +703,18 @@ def test_study_labels_and_at_write_folders_and_an_index_last(tmp_path):
     at = tmp_path / 'np' / 'at_up_W0.6000_backlash=0.0001'
     assert rc == 0 and (at / 'time_history.csv').exists() and not list(at.glob('*.png'))
     assert json.loads((at / 'simulation.json').read_text())['status'] == 'complete'
+
+
+def test_analyze_shows_a_progress_bar_over_the_bag_bytes_only_when_asked(tmp_path, capsys):
+    from gear_dyn_ros.bags.segments import analyze_bag_file
+    size, steps = write_big_sweep(tmp_path / 'b.mcap', 1.0)
+    assert size > 3 * 2 ** 20, size
+    quiet = analyze_bag_file(tmp_path / 'b.mcap')
+    assert capsys.readouterr().err == ''
+    shown = analyze_bag_file(tmp_path / 'b.mcap', progress=True)
+    err = capsys.readouterr().err
+    mib = size // 2 ** 20
+    assert 'analyze' in err and f'{mib}/{mib}' in err and 'MiB' in err, err
+    assert '100%' in err and '<' in err, err  # tqdm's elapsed<remaining (ETA)
+    assert shown.samples == quiet.samples > 0 and shown.markers == quiet.markers == len(steps)
+    assert shown.status == quiet.status == 'complete'

@@ -325,6 +325,8 @@ class _Scanner:
         self.unchunked = False
         self.orphans = 0
         self.ended = ''
+        #: Byte offset of the record being read (progress).
+        self.pos = 0
 
     def _read(self, pos, n):
         self.fh.seek(pos)
@@ -465,6 +467,7 @@ class _Scanner:
                 return
             pos = nxt
         while True:
+            self.pos = pos
             if pos >= size:
                 self.ended = 'cut'
                 yield self._damage(size, size, 'the file ends without its summary (the '
@@ -694,6 +697,17 @@ class SimBagStream:
         self._scanner = None
         self._last_batch = -math.inf
         self._sizes = {}
+        self._done = 0
+
+    @property
+    def total_bytes(self):
+        """Bytes of all the bag's files (known once :meth:`events` has started)."""
+        return sum(p.stat().st_size for p in self.files) if self.files else 0
+
+    @property
+    def bytes_done(self):
+        """Bytes read so far, all files (for a progress display)."""
+        return self._done + (self._scanner.pos if self._scanner is not None else 0)
 
     def _classify(self, cid, ch):
         key = _topic_key(ch.topic)
@@ -826,6 +840,9 @@ class SimBagStream:
         self.files = bag_files(self.path)
         for path in self.files:
             yield from self._file_events(path)
+            if self._scanner is not None:
+                self._done += self._scanner.size
+                self._scanner.pos = 0
         yield from self._blocks(final=True)
         self._finish()
 

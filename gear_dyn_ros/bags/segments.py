@@ -51,6 +51,7 @@ import numpy as np
 from .reader import BATCH, Block, describe_damage, SimBagStream
 from ..analysis import results as res
 from ..analysis.builder import reduce_window, SweepBuilder
+from ..analysis.progress import Progress
 from ..analysis.spectra import amplitude_spectrum, mesh_orders, window_amplitudes
 from ..core.errors import BagError, ConfigError
 from ..core.settings import WindowSettings
@@ -1050,7 +1051,7 @@ def window_settings(window=None, transient=None, record=None, period_max=None,
 
 
 def analyze_bag_file(path, transient=None, record=None, period_max=None, period_tol=None,
-                     at=(), window=None, mode='auto'):
+                     at=(), window=None, mode='auto', progress=False):
     """
     Read and analyze a bag file in one streaming pass; returns a :class:`BagAnalysis`.
 
@@ -1058,13 +1059,28 @@ def analyze_bag_file(path, transient=None, record=None, period_max=None, period_
     then 'partial'); a bag that gives nothing to analyze raises BagError naming it and
     what is wrong.  The window settings: ``window`` or the separate values (see
     :func:`window_settings`).  ``at``: W values whose nearest step windows are kept
-    (``--at``); ``mode``: the segmentation (:data:`MODES`, ``--mode``).
+    (``--at``); ``mode``: the segmentation (:data:`MODES`, ``--mode``); ``progress``: a
+    progress bar with rate and ETA over the bag's bytes on stderr (tqdm).
     """
     an = BagAnalyzer(window_settings(window, transient, record, period_max, period_tol),
                      at=at, mode=mode)
     stream = SimBagStream(path)
-    for event in stream.events():
-        an.event(event)
+    bar, shown = None, 0
+    try:
+        for i, event in enumerate(stream.events()):
+            if bar is None and progress:  # whole MiB: tqdm prints integers
+                bar = Progress(stream.total_bytes // 2 ** 20, True, unit='MiB',
+                               desc='analyze')
+            an.event(event)
+            if bar is not None and i % 64 == 0:
+                done = min(stream.bytes_done // 2 ** 20, bar.total)
+                bar.add(done - shown)
+                shown = done
+        if bar is not None:
+            bar.add(bar.total - shown)
+    finally:
+        if bar is not None:
+            bar.close()
     stream.check()
     return an.finish(path, stream.damaged, stream.problems, stream.warnings, stream.topics,
                      stream.damage_text(), strict=True)
