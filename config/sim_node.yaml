@@ -13,7 +13,7 @@
     min_speed_rpm: 10.0
     max_speed_rpm: 60000.0
     max_torque_nm: 5000.0
-    timer_period: 0.01             # s of wall time
+    timer_period: 0.02             # s of wall time
     fast_chunk: 0.2                # s simulated per tick at real_time_factor 0.0
     publish_clock: true
     poincare_rate: 100.0           # Hz of wall time: points on ~/poincare (0.0: none)

@@ -800,25 +800,40 @@ class BagWriter:
 
     def write_raw(self, topic, data, log_time_ns):
         """Write one message already serialized to exact CDR bytes."""
+        self.write_raw_many(((topic, data, log_time_ns),))
+
+    def write_raw_many(self, records):
+        """
+        Write messages already serialized to exact CDR bytes, in one pass.
+
+        ``records``: (topic, data, log_time_ns) tuples, in order.  What a tick of sim_node
+        writes; the periodic flush is checked once, after them all.
+        """
         self._check_open()
+        if not records:
+            return
         self._torn = True
-        try:
-            info = self._topics[topic]
-            self._writer.add_message(channel_id=self._channels[topic],
-                                     log_time=int(log_time_ns), data=data,
-                                     publish_time=int(log_time_ns), sequence=self._sequence)
-        except Exception as exc:  # noqa: B902 - an OSError, or a bad argument
-            self._fail(exc, intact=not isinstance(exc, OSError))
-        self._sequence += 1
-        info['count'] += 1
-        self.messages += 1
-        self.bytes += len(data)
-        self.first_ns = log_time_ns if self.first_ns is None else min(self.first_ns,
-                                                                      log_time_ns)
-        self.last_ns = log_time_ns if self.last_ns is None else max(self.last_ns, log_time_ns)
+        add = self._writer.add_message
+        channels, topics = self._channels, self._topics
+        first, last = self.first_ns, self.last_ns
+        for topic, data, log_time_ns in records:
+            t = int(log_time_ns)
+            try:
+                info = topics[topic]
+                add(channel_id=channels[topic], log_time=t, data=data, publish_time=t,
+                    sequence=self._sequence)
+            except Exception as exc:  # noqa: B902 - an OSError, or a bad argument
+                self.first_ns, self.last_ns = first, last
+                self._fail(exc, intact=not isinstance(exc, OSError))
+            self._sequence += 1
+            info['count'] += 1
+            self.messages += 1
+            self.bytes += len(data)
+            first = t if first is None or t < first else first
+            last = t if last is None or t > last else last
+        self.first_ns, self.last_ns = first, last
         self._torn = False
-        now = time.monotonic()
-        if now - self._last_flush >= self.flush_period:
+        if time.monotonic() - self._last_flush >= self.flush_period:
             self.flush()
 
     def flush(self):

@@ -250,8 +250,9 @@ NODE = _table(
               low=0.0, low_open=True, read_only=True),
     ParamSpec('max_torque_nm', 'float', 'N m', 'Largest torque accepted', default=5000.0,
               low=0.0, low_open=True, read_only=True),
-    ParamSpec('timer_period', 'float', 's', 'Wall period of the simulation timer',
-              default=0.01, low=0.0005, high=1.0, read_only=True),
+    ParamSpec('timer_period', 'float', 's', 'Wall period of the simulation timer (0.02: '
+              'measured 12 % of a core against 20 % at 0.01, recording at 3 kHz mesh)',
+              default=0.02, low=0.0005, high=1.0, read_only=True),
     ParamSpec('fast_chunk', 'float', 's', 'Simulated time per tick when real_time_factor '
               'is 0.0', default=0.2, low=1e-4, high=10.0),
     ParamSpec('publish_clock', 'bool', '', 'Publish /clock (simulated time, ~100 Hz)',

@@ -105,6 +105,8 @@ RECORD_TARGET = ('record.path', 'record.format', 'record.compression')
 QUIET_PUB = {'event_callbacks': PublisherEventCallbacks(use_default_callbacks=False)}
 QUIET_SUB = {'event_callbacks': SubscriptionEventCallbacks(use_default_callbacks=False)}
 MAX_TICK_S = 0.25
+#: The topics each tick builds, each only when subscribed or recorded.
+TICK_TOPICS = ('samples', 'poincare', 'summary', 'joint', 'clock')
 SHOWN_VALUES = 4
 MAX_TEXT = 300
 STOP_POLL_S = 0.1
@@ -521,32 +523,46 @@ class SimNode(Node):
         # Serialize the whole tick and record it before publishing anything: a signal can
         # invalidate the context between two publishes, and the bag must hold every
         # message of a tick or none.  The same exact CDR bytes are published and recorded.
+        # A topic nobody subscribes to and the bag does not take is not built at all.
+        recording = self.rec_state == 'recording'
+        listened = {key for key in TICK_TOPICS if key in self.pubs
+                    and self.pubs[key].get_subscription_count()}
+        wanted = listened | ({key for key in TICK_TOPICS if key in self.topic_names}
+                             if recording else set())
         outgoing = []
         if out.time.size:
-            outgoing.append(('samples', samples_cdr(out), to_ns(out.time[0])))
-            for j in self.poincare.pick(wall, out.section):
-                i = out.section[j]
-                outgoing.append(('poincare', poincare_cdr(out.time[i], out.section_omega[j],
-                                                          out.dte[i], out.dte_rate[i]),
-                                 to_ns(out.time[i])))
-            end_ns = to_ns(out.time[-1])
             counts = contact_counts(out)
-            outgoing.append(('summary', summary_cdr(out, counts, self.sim.omega_ratio(),
-                                                    out.speed[0], self.sim.torque), end_ns))
-            outgoing.append(('joint', joint_cdr(out), end_ns))
             self._window['counts'] += counts
-        if self.clock_pub is not None and now - self._last_clock >= 0.01:
+            if 'samples' in wanted:
+                outgoing.append(('samples', samples_cdr(out), to_ns(out.time[0])))
+            picked = self.poincare.pick(wall, out.section)  # spends credit either way
+            if 'poincare' in wanted:
+                for j in picked:
+                    i = out.section[j]
+                    outgoing.append(('poincare', poincare_cdr(
+                        out.time[i], out.section_omega[j], out.dte[i], out.dte_rate[i]),
+                        to_ns(out.time[i])))
+            end_ns = to_ns(out.time[-1])
+            if 'summary' in wanted:
+                outgoing.append(('summary', summary_cdr(out, counts, self.sim.omega_ratio(),
+                                                        out.speed[0], self.sim.torque),
+                                 end_ns))
+            if 'joint' in wanted:
+                outgoing.append(('joint', joint_cdr(out), end_ns))
+        if 'clock' in wanted and now - self._last_clock >= 0.01:
             self._last_clock = now
             outgoing.append(('clock', clock_cdr(self.sim.clock), to_ns(self.sim.clock)))
-        if self.rec_state == 'recording':
-            # A failure ends the recording, not the tick.
+        if recording:
+            # One pass over the tick's records; a failure ends the recording, not the tick.
             try:
-                for key, raw, t_ns in outgoing:
-                    self.recorder.write_raw(self.topic_names[key], raw, t_ns)
+                self.recorder.write_raw_many([(self.topic_names[key], raw, t_ns)
+                                              for key, raw, t_ns in outgoing
+                                              if key in self.topic_names])
             except Exception as exc:  # noqa: B902 - a recording failure must not stop the node
                 self.recording_failed(exc)
         for key, raw, _ in outgoing:
-            self.pubs[key].publish(raw)
+            if key in listened:
+                self.pubs[key].publish(raw)
         busy = time.monotonic() - now
         if rtf > 0 and busy > self.params['timer_period']:
             self.overruns += 1
