@@ -114,8 +114,10 @@ def summary_values(out, counts, omega, speed_rad_s, torque_nm):
     """Return the values of :data:`SUMMARY_NAMES` for an Output with samples."""
     dte = out.dte
     n = dte.size
+    # Not np.dot: a BLAS call, which spreads 20,000 values over threads and measured
+    # 9 ms a tick flat out on 2 busy cores; numpy's own sum takes 20 us.
     return [float(omega), float(speed_rad_s), float(torque_nm), float(dte.min()),
-            float(dte.max()), float(dte.mean()), math.sqrt(float(np.dot(dte, dte)) / n),
+            float(dte.max()), float(dte.mean()), math.sqrt(float(np.square(dte).sum()) / n),
             counts[2] / n, counts[1] / n, counts[0] / n, float(n)]
 
 
