@@ -400,16 +400,21 @@ def point_cloud_cdr(stamp, columns):
     """
     prefix, at, step = _cloud_template(tuple(name for name, _ in columns))
     n = len(columns[0][1]) if columns else 0
-    block = np.empty((n, len(columns)), dtype='<f8')
-    for i, (_, values) in enumerate(columns):
-        block[:, i] = values
-    buf = bytearray(prefix)
+    head = len(prefix) + 4
+    # One buffer, the columns written straight into it (no block copied in).
+    buf = bytearray(head + step * n + 1)
+    buf[:len(prefix)] = prefix
     struct.pack_into('<iI', buf, at['sec'], *stamp)
     struct.pack_into('<I', buf, at['width'], n)
     struct.pack_into('<I', buf, at['row_step'], step * n)
-    buf += struct.pack('<I', step * n)
-    buf += block.tobytes()
-    buf += b'\x01'
+    struct.pack_into('<I', buf, len(prefix), step * n)
+    if columns:
+        block = np.frombuffer(buf, dtype='<f8', count=n * len(columns),
+                              offset=head).reshape(n, len(columns))
+        for i, (_, values) in enumerate(columns):
+            block[:, i] = values
+        del block  # release the export before the buffer is copied
+    buf[-1] = 1
     return bytes(buf)
 
 
