@@ -33,6 +33,10 @@ STAT_COLUMNS = SUMMARY_STATS + ('period',)
 #: the sample index in the mesh period (0: the Poincare phase), the contact branch label
 #: (+1, 0, -1) and tau, at the end of each frequency's recorded window.
 END_STATE_COLUMNS = ('dte', 'dte_rate', 'phase_index', 'contact', 'tau')
+#: Columns of a sweep run with ``lyapunov=True`` (``SweepResult.extra``): the largest
+#: Lyapunov exponent per mesh period, its batch-means error and the regime label
+#: (:mod:`gear_dyn_ros.analysis.lyapunov`).
+LYAPUNOV_COLUMNS = ('lyapunov', 'lyapunov_error', 'regime')
 
 
 @dataclass
@@ -46,7 +50,8 @@ class SweepResult:
     (n_omega, 5) of :data:`END_STATE_COLUMNS`: where the integration stood at the end of
     each frequency's recorded window, which is where the next frequency's transient
     started (what ``gear-dyn simulate --from`` continues from); None where the result has
-    no states (a recorded bag).
+    no states (a recorded bag).  ``extra`` maps :data:`LYAPUNOV_COLUMNS` to (n_omega,)
+    arrays (``regime`` of str) for a sweep run with ``lyapunov=True``, else None.
     """
 
     direction: str
@@ -58,6 +63,7 @@ class SweepResult:
     elapsed_s: float = 0.0
     label: str = ''
     end_state: np.ndarray = None
+    extra: dict = None
 
     def __len__(self):
         return self.omega.size
@@ -110,14 +116,15 @@ class SweepBuilder:
         return len(self.entries)
 
     def add_window(self, omega, dte, dte_rate, contact, samples_per_mesh, finite=True,
-                   key=None, end_state=None):
+                   key=None, end_state=None, extra=None):
         """
         Reduce one frequency's window and keep it; returns ``(row, points)``.
 
         With ``finite`` a non-finite statistic or Poincare point raises FloatingPointError
         naming them, and nothing is kept (see the module docstring).  ``end_state``: the
         integration's state at the end of the window (:data:`END_STATE_COLUMNS`), kept
-        when every window of the direction has one.
+        when every window of the direction has one.  ``extra``: the window's
+        :data:`LYAPUNOV_COLUMNS` values (kept when every window has them).
         """
         row, points = reduce_window(dte, dte_rate, contact, omega, samples_per_mesh,
                                     self.period_max, self.period_tol)
@@ -128,7 +135,7 @@ class SweepBuilder:
                                          'overflows float range)')
         self.entries.append((len(self.entries) if key is None else key, float(omega), row,
                              points, None if end_state is None else np.asarray(
-                                 end_state, dtype=float)))
+                                 end_state, dtype=float), extra))
         return row, points
 
     def stop(self, omega, reason):
@@ -142,7 +149,7 @@ class SweepBuilder:
         width = min(len(e[3]) for e in entries) if entries else self.record
         poincare = np.full((n, width, 2), np.nan)
         stats = {c: np.full(n, np.nan) for c in STAT_COLUMNS}
-        for i, (_, _, row, points, _) in enumerate(entries):
+        for i, (_, _, row, points, _, _) in enumerate(entries):
             poincare[i] = points[:width]
             for c in STAT_COLUMNS:
                 stats[c][i] = row[c]
@@ -151,5 +158,10 @@ class SweepBuilder:
         if entries and all(e[4] is not None for e in entries):
             end = np.array([e[4] for e in entries], dtype=float).reshape(
                 n, len(END_STATE_COLUMNS))
+        extra = None
+        if entries and all(e[5] is not None for e in entries):
+            extra = {c: np.array([e[5][c] for e in entries],
+                                 dtype=str if c == 'regime' else float)
+                     for c in LYAPUNOV_COLUMNS}
         return SweepResult(self.direction, omega, poincare, stats, self.status, self.message,
-                           elapsed_s, self.label, end)
+                           elapsed_s, self.label, end, extra)

@@ -7,7 +7,9 @@ plus the CSV tables ``summary.csv``, ``poincare.csv``, ``events.csv`` and ``jump
 :func:`load_result` reads the pair back so plots can be redrawn without re-simulating.
 A sweep's arrays include each direction's end states (``<direction>_end_state``, where
 ``gear-dyn simulate --from`` continues a branch); files written before them still load.
-A physical result's summary.csv ends with the SI columns (:data:`SI_COLUMNS`).
+A physical result's summary.csv ends with the SI columns (:data:`SI_COLUMNS`); a sweep run
+with ``--lyapunov`` has :data:`~.builder.LYAPUNOV_COLUMNS` (``lyapunov``,
+``lyapunov_error``, ``regime``) after the statistics, and ``<direction>_<column>`` arrays.
 
 Every file is written atomically (a temporary file in the same folder, fsync, rename), so a
 file is either the new one, whole, or absent; ``result.json`` is written last and lists
@@ -30,7 +32,8 @@ import sys
 
 import numpy as np
 
-from .builder import END_STATE_COLUMNS, non_finite, reduce_window, STAT_COLUMNS, SweepResult
+from .builder import (END_STATE_COLUMNS, LYAPUNOV_COLUMNS, non_finite, reduce_window,
+                      STAT_COLUMNS, SweepResult)
 from .contact import EVENT_COLUMNS, event_rows, JUMP_COLUMNS, jump_rows
 from ..core.errors import ConfigError, OutputError
 
@@ -221,9 +224,15 @@ def si_values(omega, stats, scales):
             'dte_rms_um': stats['dte_rms'] * um}
 
 
-def summary_columns(scales=None):
+def summary_columns(scales=None, lyapunov=False):
     """Return the columns of summary.csv: with physical ``scales`` the SI ones too."""
-    return SUMMARY_COLUMNS + (SI_COLUMNS if scales else ())
+    return SUMMARY_COLUMNS + (LYAPUNOV_COLUMNS if lyapunov else ()) + (
+        SI_COLUMNS if scales else ())
+
+
+def has_lyapunov(results):
+    """Whether every direction of ``results`` carries the Lyapunov columns."""
+    return bool(results) and all(r.extra is not None for r in results.values())
 
 
 def summary_rows(results, scales=None):
@@ -234,6 +243,9 @@ def summary_rows(results, scales=None):
             for c in STAT_COLUMNS:
                 v = r.stats[c][i]
                 row[c] = _int_or_blank(v) if c in ('period', 'switches') else v
+            if r.extra is not None:
+                row.update({c: (str(r.extra[c][i]) if c == 'regime' else float(r.extra[c][i]))
+                            for c in LYAPUNOV_COLUMNS})
             if scales:
                 row.update(si_values(w, {c: float(r.stats[c][i]) for c in STAT_COLUMNS},
                                      scales))
@@ -284,10 +296,14 @@ def save_result(out_dir, results, metadata, plots=False, title=''):
             arrays[f'{d}_{c}'] = r.stats[c]
         if r.end_state is not None:
             arrays[f'{d}_end_state'] = r.end_state
+        if r.extra is not None:
+            for c in LYAPUNOV_COLUMNS:
+                arrays[f'{d}_{c}'] = np.asarray(r.extra[c], dtype=str if c == 'regime'
+                                                else float)
     scales = physical_scales(metadata)
     write_file(out / 'result.npz', lambda fh: np.savez_compressed(fh, **arrays), True, files)
-    _write_csv(out / 'summary.csv', summary_columns(scales), summary_rows(results, scales),
-               files)
+    _write_csv(out / 'summary.csv', summary_columns(scales, has_lyapunov(results)),
+               summary_rows(results, scales), files)
     _write_csv(out / 'poincare.csv', POINCARE_COLUMNS, poincare_rows(results), files)
     events, jumps = tables(results)
     _write_csv(out / 'events.csv', EVENT_COLUMNS, events, files)
@@ -368,6 +384,13 @@ def load_result(path):
             stats = {c: np.asarray(arrays[f'{d}_{c}'], dtype=float) for c in STAT_COLUMNS}
             end = arrays.get(f'{d}_end_state')
             end = None if end is None else np.asarray(end, dtype=float)
+            extra = None
+            if all(f'{d}_{c}' in arrays for c in LYAPUNOV_COLUMNS):
+                extra = {c: np.asarray(arrays[f'{d}_{c}'], dtype=str if c == 'regime'
+                                       else float) for c in LYAPUNOV_COLUMNS}
+                if any(v.shape != omega.shape for v in extra.values()):
+                    raise ValueError(f'Lyapunov arrays of direction {d!r} have inconsistent '
+                                     'shapes')
             n = omega.shape[0] if omega.ndim == 1 else -1
             if (n < 0 or poincare.ndim != 3 or poincare.shape[0] != n
                     or poincare.shape[2] != 2 or any(v.shape != (n,) for v in stats.values())
@@ -375,7 +398,7 @@ def load_result(path):
                 raise ValueError(f'arrays of direction {d!r} have inconsistent shapes')
             results[d] = SweepResult(str(d), omega, poincare, stats, str(info['status']),
                                      str(info['message']), float(info['elapsed_s'] or 0.0),
-                                     end_state=end)
+                                     end_state=end, extra=extra)
     except (KeyError, TypeError, ValueError, AttributeError) as exc:
         raise ConfigError(f'{p}: not a consistent result ({type(exc).__name__}: '
                           f'{" ".join(str(exc).split())[:200]})') from None

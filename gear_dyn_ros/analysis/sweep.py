@@ -26,6 +26,8 @@ import numpy as np
 
 from .builder import (END_STATE_COLUMNS, STAT_COLUMNS, SweepBuilder,  # noqa: F401 (API)
                       SweepResult)
+from .lyapunov import classify, largest_lyapunov, LyapunovEstimate
+from .poincare import response_period
 from .restart import end_state
 from ..core.errors import ConfigError, IntegrationError
 from ..core.settings import (DIRECTIONS, IntegratorSettings, ordered, SamplingSettings,
@@ -80,7 +82,7 @@ def resolve_settings(settings=None, samples_per_mesh=None):
 
 
 def run_sweep(model, omegas, direction='up', settings=None, samples_per_mesh=None,
-              progress=None, label='', keep_solver=False):
+              progress=None, label='', keep_solver=False, lyapunov=False):
     """
     Sweep ``omegas`` in the given direction with continuation.
 
@@ -95,12 +97,19 @@ def run_sweep(model, omegas, direction='up', settings=None, samples_per_mesh=Non
     progress : callable called with 1 after each frequency, or None.
     keep_solver : also return the solver, at the end of the last frequency (to record
         more of the branch reached, e.g. a time history).
+    lyapunov : also compute, per frequency, the largest Lyapunov exponent over the
+        recorded periods (Benettin, from the same state as the record) and the regime
+        label (:mod:`gear_dyn_ros.analysis.lyapunov`); the result's ``extra`` holds them.
+        The sweep's states and Poincare points are the same as without it.
 
     A non-finite state or statistic stops the sweep at that frequency with status
     'partial' and a message ``stopped at omega = W: ...``; nothing non-finite is kept.
     """
     omegas = ordered(omegas, direction)
     integrator, sampling, window = resolve_settings(settings, samples_per_mesh)
+    if lyapunov and integrator.method != 'rk4':
+        raise ConfigError(f'lyapunov: method {integrator.method!r}; allowed: rk4 (the '
+                          'variational equation uses the RK4 step maps)')
     spm = sampling.samples_per_mesh
     builder = SweepBuilder(direction, window, label, window.record)
     t0 = time.perf_counter()
@@ -113,9 +122,11 @@ def run_sweep(model, omegas, direction='up', settings=None, samples_per_mesh=Non
             else:
                 solver.set_omega(float(w))
             solver.skip(window.transient)
+            start = (solver.y, solver.t, solver.phase_index)
             samples = solver.step(n_mesh=window.record)
+            extra = lyapunov_row(solver, samples, spm, window, start) if lyapunov else None
             builder.add_window(float(w), samples.dte, samples.dte_rate, samples.contact, spm,
-                               end_state=end_state(solver))
+                               end_state=end_state(solver), extra=extra)
         except (FloatingPointError, OverflowError, ZeroDivisionError, IntegrationError,
                 ConfigError) as exc:
             builder.stop(w, exc)
@@ -126,6 +137,38 @@ def run_sweep(model, omegas, direction='up', settings=None, samples_per_mesh=Non
     if result.end_state is None:  # no frequency done: still a result with states
         result.end_state = np.zeros((0, len(END_STATE_COLUMNS)))
     return (result, solver) if keep_solver else result
+
+
+def lyapunov_row(solver, samples, samples_per_mesh, window, start):
+    """
+    Return the :data:`~.builder.LYAPUNOV_COLUMNS` of one recorded window.
+
+    ``solver`` stands at the end of the window, ``start`` = (y, tau, phase index) where it
+    began.  A window with a period P (Poincare points) gets the exponent's exact limit on
+    that orbit, log(max |mu|) / P from the monodromy over P periods at its end (the
+    Benettin sum over the window tends to it; the error column is 0); a window without
+    one gets Benettin's estimate over the recorded periods from ``start``
+    (:func:`~.lyapunov.largest_lyapunov`), then the regime rules with their continuation
+    check (:func:`~.lyapunov.classify`).  The solver is left at the end of the window.
+    """
+    points = np.column_stack([samples.dte[samples_per_mesh - 1::samples_per_mesh],
+                              samples.dte_rate[samples_per_mesh - 1::samples_per_mesh]])
+    period = response_period(points, window.period_max, window.period_tol)
+    end = (solver.y, solver.t, solver.phase_index)
+    try:
+        if period > 0:
+            mu = np.abs(np.linalg.eigvals(solver.monodromy(period)))
+            estimate = LyapunovEstimate(float(np.log(mu.max()) / period), 0.0, True, period,
+                                        np.zeros(0))
+        else:
+            solver.reset(*start[0], tau=start[1], phase_index=start[2])
+            estimate = largest_lyapunov(solver, window.record, max_mesh=5 * window.record)
+    finally:
+        solver.reset(*end[0], tau=end[1], phase_index=end[2])
+    regime, _ = classify(solver, points, period, estimate, period_max=window.period_max,
+                         period_tol=window.period_tol)
+    return {'lyapunov': estimate.exponent, 'lyapunov_error': estimate.error,
+            'regime': regime}
 
 
 _QUEUE = None
@@ -142,7 +185,18 @@ def _report(n):
 
 
 def _task(args):
-    return run_sweep(*args, progress=_report)
+    return run_sweep(*_with_progress(args, _report))
+
+
+def _with_progress(task, progress):
+    """
+    Task tuple (positional :func:`run_sweep` arguments) with ``progress`` in its place.
+
+    A task is ``(model, omegas, direction, settings)`` or longer, up to every positional
+    argument of :func:`run_sweep` (``lyapunov`` last).
+    """
+    task = tuple(task) + (None,) * max(0, 5 - len(task))
+    return task[:5] + (progress,) + task[6:]
 
 
 class Progress:
@@ -187,7 +241,7 @@ def run_tasks(tasks, workers=None, progress=False):
     bar = Progress(total, progress)
     workers = min(workers or os.cpu_count() or 1, len(tasks))
     if workers <= 1:
-        results = [run_sweep(*t, progress=bar.add) for t in tasks]
+        results = [run_sweep(*_with_progress(t, bar.add)) for t in tasks]
         bar.close()
         return results
     ctx = multiprocessing.get_context('fork' if 'fork' in
@@ -212,14 +266,16 @@ def run_tasks(tasks, workers=None, progress=False):
 
 
 def sweep(model, omegas, directions=DIRECTIONS, settings=None, samples_per_mesh=None,
-          workers=None, progress=False, label=''):
+          workers=None, progress=False, label='', lyapunov=False):
     """
     Up and/or down sweeps of one model in parallel; returns {direction: SweepResult}.
 
-    ``settings`` and ``samples_per_mesh`` as for :func:`run_sweep`, validated once here.
+    ``settings``, ``samples_per_mesh`` and ``lyapunov`` as for :func:`run_sweep`, validated
+    once here.
     """
     settings = resolve_settings(settings, samples_per_mesh)
-    tasks = [(model, omegas, d, settings) for d in directions]
+    tasks = [(model, omegas, d, settings, None, None, '', False, lyapunov)
+             for d in directions]
     results = run_tasks(tasks, workers, progress)
     for r in results:
         r.label = label
@@ -227,7 +283,7 @@ def sweep(model, omegas, directions=DIRECTIONS, settings=None, samples_per_mesh=
 
 
 def sweep_grid(models, omegas, directions=DIRECTIONS, settings=None, samples_per_mesh=None,
-               workers=None, progress=False):
+               workers=None, progress=False, lyapunov=False):
     """
     Sweeps of several models (e.g. a backlash x damping grid) all in one process pool.
 
@@ -236,7 +292,8 @@ def sweep_grid(models, omegas, directions=DIRECTIONS, settings=None, samples_per
     """
     settings = resolve_settings(settings, samples_per_mesh)
     labels = list(models)
-    tasks = [(models[k], omegas, d, settings) for k in labels for d in directions]
+    tasks = [(models[k], omegas, d, settings, None, None, '', False, lyapunov)
+             for k in labels for d in directions]
     results = run_tasks(tasks, workers, progress)
     out = {k: {} for k in labels}
     for (k, d), r in zip([(k, d) for k in labels for d in directions], results):

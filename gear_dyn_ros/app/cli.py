@@ -51,6 +51,14 @@ SIMULATE_EPILOG = (
     'step of a frequency the sweep reached. The model and every setting not given come '
     "from the result, so at a grid W the run repeats the sweep's own Poincare points. "
     'The gear-pair file may then be left out.')
+ORBITS_EPILOG = (
+    'Without --from-sweep the command sweeps the range up and down itself (--transient, '
+    '--record per frequency) and takes every periodic point as a seed; each seed not on a '
+    'branch found already is solved by Newton and continued both ways by pseudo-arclength. '
+    'Writes branches.csv (branch, omega, period, dte, dte_rate, dte_min, dte_max, '
+    'max_multiplier, stable), bifurcations.csv (branch, kind, omega, dte_min, dte_max, '
+    'multipliers; kind: fold, period_doubling, neimark_sacker, grazing_separation, '
+    'grazing_backside), result.json and the plots.')
 #: simulate options that --from takes from the result when they are not given.
 FROM_RESULT = ('method', 'transient', 'record', 'samples_per_mesh', 'steps_per_natural_period')
 
@@ -140,6 +148,35 @@ def build_parser():
                     help='parallel processes (default: all cores)')
     sw.add_argument('--no-progress', action='store_true', help='no progress bar')
     sw.add_argument('--no-plots', action='store_true', help='tables and result file only')
+    sw.add_argument('--orbits', action='store_true',
+                    help='also continue the periodic branches the sweep reveals (as gear-dyn '
+                         'orbits --from-sweep) into DIR/orbits: the unstable branches and '
+                         'the folds and grazing points that explain its jumps')
+    sw.add_argument('--lyapunov', action='store_true',
+                    help='also the largest Lyapunov exponent per frequency and the regime '
+                         '(periodic, quasi_periodic, chaotic, transient): summary.csv '
+                         'columns lyapunov, lyapunov_error, regime')
+
+    orb = sub.add_parser('orbits', help='periodic orbits: continuation of every branch a '
+                         'sweep reveals, Floquet multipliers, folds, period doublings, '
+                         'Neimark-Sacker and grazing points', epilog=ORBITS_EPILOG)
+    _add_model_options(orb)
+    orb.add_argument('--out', required=True, type=Path, help='output folder')
+    orb.add_argument('--omega', nargs=3, type=_float, metavar=('START', 'STOP', 'STEP'),
+                     default=DEFAULT_OMEGA, help='range of W and the initial continuation '
+                     'step (default %s %s %s)' % DEFAULT_OMEGA)
+    orb.add_argument('--period', type=int, default=None, metavar='P',
+                     help='continue only orbits of period P (default: every period 1-8 '
+                          'the seeds show)')
+    orb.add_argument('--from-sweep', dest='from_sweep', type=Path, metavar='RESULT',
+                     help="seed from a sweep result's periodic points (result.json, "
+                          'result.npz or their folder) instead of sweeping')
+    orb.add_argument('--switch-period-doubling', action='store_true',
+                     help='at each period doubling also continue the period-2P branch')
+    orb.add_argument('--workers', type=int, default=None,
+                     help='parallel processes of the seeding sweeps (default: all cores)')
+    orb.add_argument('--no-progress', action='store_true', help='no progress bar')
+    orb.add_argument('--no-plots', action='store_true', help='tables and result file only')
 
     si = sub.add_parser('simulate', help='one frequency: time history, phase portrait, '
                         'Poincare map, spectrum', epilog=SIMULATE_EPILOG)
@@ -299,6 +336,9 @@ def cmd_sweep(args):
 
     omegas = omega_grid(*args.omega)
     settings = _settings(args)
+    if (args.lyapunov or args.orbits) and settings[0].method != 'rk4':
+        raise ConfigError(f'--method: {settings[0].method!r} with --lyapunov or --orbits; '
+                          'allowed: rk4 (the variational equation uses the RK4 step maps)')
     directions = ('up', 'down') if args.direction == 'both' else (args.direction,)
     if args.workers is not None and args.workers < 1:
         raise ConfigError(f'--workers: invalid value {args.workers!r}; allowed: >= 1')
@@ -311,14 +351,16 @@ def cmd_sweep(args):
         info[label] = (cfg, scales)
     args.out.mkdir(parents=True, exist_ok=True)
     all_results = sweep_grid(models, omegas, directions, settings, workers=args.workers,
-                             progress=not args.no_progress and sys.stderr.isatty())
+                             progress=not args.no_progress and sys.stderr.isatty(),
+                             lyapunov=args.lyapunov)
     index = []
     status = EXIT_OK
     for label, results in all_results.items():
         out = args.out / _folder(label) if label else args.out
         cfg, scales = info[label]
         meta = _metadata(cfg, models[label], scales, settings, args,
-                         {'omega': list(args.omega), 'grid_point': label})
+                         {'omega': list(args.omega), 'grid_point': label,
+                          'lyapunov': bool(args.lyapunov)})
         path = res.save_result(out, results, meta, plots=not args.no_plots,
                                title=cfg.get('name', '') + (f' [{label}]' if label else ''))
         for d, r in results.items():
@@ -330,10 +372,28 @@ def cmd_sweep(args):
                 status = EXIT_PARTIAL
         index.append({'grid_point': label, 'result': str(path)})
         _print_events(out)
+        if args.orbits:
+            _sweep_orbits(out, models[label], results, settings, args, meta, cfg)
     if args.grid:
         res.write_file(args.out / 'grid.csv', lambda fh: _write_index(fh, index))
     print(f'results in {args.out}')
     return status
+
+
+def _sweep_orbits(out, model, results, settings, args, meta, cfg):
+    """``sweep --orbits``: continue the sweep's branches into ``out/orbits``."""
+    from .orbits import run_orbits, save_orbits
+    from ..analysis.results import physical_scales
+
+    orbits = run_orbits(model, args.omega, results, settings)
+    meta = dict(meta, from_sweep=str(out / 'result.json'))
+    save_orbits(out / 'orbits', orbits, meta, results, plots=not args.no_plots,
+                title=cfg.get('name', ''), scales=physical_scales(meta))
+    for k, br in enumerate(orbits.branches):
+        kinds = ', '.join(f'{b.kind} {b.omega:.6f}' for b in br.bifurcations)
+        print(f'  branch {k} (period {br.period}): W {br.omega.min():.4f} .. '
+              f'{br.omega.max():.4f}, {int((~br.stable).sum())} unstable points'
+              + (f'; {kinds}' if kinds else ''))
 
 
 def _write_index(fh, index):
@@ -409,7 +469,12 @@ def cmd_simulate(args):
     solver = start_solver(model, omega, settings, start)
     try:
         solver.skip(window.transient)
+        begin = (solver.y, solver.t, solver.phase_index)
         poincare, stats, samples = solver.record(window.record, samples=True)
+        if integrator.method == 'rk4':
+            from ..analysis.sweep import lyapunov_row
+            extra['lyapunov'] = lyapunov_row(solver, samples, sampling.samples_per_mesh,
+                                             window, begin)
     except (FloatingPointError, OverflowError, ZeroDivisionError) as exc:
         raise ConfigError(f'simulate: stopped at omega = {omega:.6g}: {exc}; nothing '
                           'written') from None
@@ -417,7 +482,65 @@ def cmd_simulate(args):
     row = save_single_run(args.out, samples, poincare, meta, window.period_max,
                           window.period_tol)
     _print_row(omega, row)
+    if 'lyapunov' in extra:
+        ly = extra['lyapunov']
+        print(f"largest Lyapunov exponent {ly['lyapunov']:.6g} per mesh period (error "
+              f"{ly['lyapunov_error']:.2g}): {ly['regime']}")
     print(f'results in {args.out}')
+    return EXIT_OK
+
+
+def cmd_orbits(args):
+    """Run ``gear-dyn orbits`` (see :mod:`gear_dyn_ros.app.orbits`)."""
+    from .orbits import run_orbits, save_orbits
+    from ..analysis.results import load_result, physical_scales
+    from ..analysis.sweep import omega_grid, sweep
+
+    omegas = omega_grid(*args.omega)
+    settings = _settings(args)
+    if settings[0].method != 'rk4':
+        raise ConfigError(f'--method: {settings[0].method!r}; allowed: rk4 (the monodromy '
+                          'matrix uses the RK4 step maps)')
+    if args.period is not None and not 1 <= args.period <= 1000:
+        raise ConfigError(f'--period: invalid value {args.period!r}; allowed: an integer in '
+                          '[1, 1000]')
+    if args.workers is not None and args.workers < 1:
+        raise ConfigError(f'--workers: invalid value {args.workers!r}; allowed: >= 1')
+    cfg, model, scales = _model(args)
+    extra = {'omega': list(args.omega), 'period': args.period}
+    if args.from_sweep is not None:
+        sweeps, smeta = load_result(args.from_sweep)
+        extra['from_sweep'] = str(args.from_sweep)
+        if smeta.get('model') != model.as_dict():
+            print(f'warning: the model of {args.from_sweep} is not the one given: its points '
+                  "are another model's", file=sys.stderr)
+    else:
+        sweeps = sweep(model, omegas, ('up', 'down'), settings, workers=args.workers,
+                       progress=not args.no_progress and sys.stderr.isatty())
+        for d, r in sweeps.items():
+            print(f'seeding sweep {d}: {r.omega.size} frequencies in {r.elapsed_s:.2f} s '
+                  f'({r.status})')
+    extra['sweeps'] = {d: {'status': r.status, 'message': r.message,
+                           'n_omega': int(r.omega.size)} for d, r in sweeps.items()}
+    result = run_orbits(model, args.omega, sweeps, settings, args.period,
+                        switch=args.switch_period_doubling)
+    meta = _metadata(cfg, model, scales, settings, args, extra)
+    path = save_orbits(args.out, result, meta, sweeps, plots=not args.no_plots,
+                       title=cfg.get('name', ''), scales=physical_scales(meta))
+    for k, br in enumerate(result.branches):
+        print(f'branch {k}: period {br.period}, {len(br)} points, W {br.omega.min():.4f} .. '
+              f'{br.omega.max():.4f}, {int((~br.stable).sum())} unstable ({br.message})')
+        for b in br.bifurcations:
+            print(f'  {b.kind:<18} W {b.omega:.10f}  DTE {b.point.dte_min:.4f} .. '
+                  f'{b.point.dte_max:.4f}  max |mu| {b.point.max_multiplier:.6f}')
+    for m in result.messages:
+        print(f'warning: {one_line(m)}', file=sys.stderr)
+    print(f'{len(result.branches)} branches in {result.elapsed_s:.2f} s; results in '
+          f'{path.parent}')
+    if not result.branches:
+        print('warning: no periodic seed could be continued (see result.json)',
+              file=sys.stderr)
+        return EXIT_PARTIAL
     return EXIT_OK
 
 
@@ -559,7 +682,7 @@ def main(argv=None):
             print('\n'.join(list_presets()))
             return 0
         return {'sweep': cmd_sweep, 'simulate': cmd_simulate, 'plot': cmd_plot,
-                'analyze': cmd_analyze, 'study': cmd_study,
+                'analyze': cmd_analyze, 'study': cmd_study, 'orbits': cmd_orbits,
                 'stiffness': cmd_stiffness, 'bag': cmd_bag}[args.command](args)
     except UsageError as exc:
         print(one_line(exc), file=sys.stderr)
