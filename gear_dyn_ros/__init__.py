@@ -9,6 +9,7 @@ gear_dyn_ros`` stays cheap)::
     model, scales = gd.dimensionless_model(cfg)         # eq. (12)-(14), SI scales
     solver = gd.GearSolver(model, 1.2)                  # one frequency ratio W
     ds = gd.load_result('results/nasa_12_36')           # a sweep result as xarray Dataset
+    orbit = gd.find_orbit(model, 1.2, guess=(1.26, 0.0))  # periodic orbit, multipliers
 """
 
 __version__ = '0.1.0'
@@ -26,6 +27,9 @@ _API = {
     'GearSolver': 'gear_dyn_ros.engine',
     'sweep': 'gear_dyn_ros.analysis.sweep',
     'omega_grid': 'gear_dyn_ros.analysis.sweep',
+    'find_orbit': 'gear_dyn_ros.analysis.orbits',
+    'continue_branch': 'gear_dyn_ros.analysis.continuation',
+    'largest_lyapunov': 'gear_dyn_ros.analysis.lyapunov',
 }
 
 

@@ -123,6 +123,10 @@ def test_sweep_lyapunov_columns_round_trip_and_leave_the_sweep_unchanged(tmp_pat
     back, _ = load_result(tmp_path)
     assert np.array_equal(back['up'].extra['lyapunov'], with_l.extra['lyapunov'])
     assert list(back['up'].extra['regime']) == list(with_l.extra['regime'])
+    import gear_dyn_ros as gd
+    ds = gd.load_result(tmp_path)  # the xarray road carries them too
+    assert list(ds['regime'].sel(direction='up').values) == list(with_l.extra['regime'])
+    assert np.array_equal(ds['lyapunov'].sel(direction='up').values, with_l.extra['lyapunov'])
 
 
 def test_cli_sweep_lyapunov_and_simulate(tmp_path, capsys):

@@ -15,10 +15,13 @@ column of ``summary.csv`` (``dte_min`` ... ``period``), the Poincare points ``po
 and ``poincare_dte_rate``, and, with physical scales, the DTE columns in metres and
 micrometres (``dte_min_m``, ``dte_min_um``, ...; DTE = lambda bar x b, b the half
 backlash). ``attrs`` hold each direction's status (``status_up``, ``status_down``),
-``complete`` (1 when all are), the format tag and the scales.
+``complete`` (1 when all are), the format tag and the scales.  A sweep run with
+``--lyapunov`` adds ``lyapunov``, ``lyapunov_error`` and ``regime`` (a string).
 """
 
 import numpy as np
+
+from .builder import LYAPUNOV_COLUMNS
 
 #: Summary columns that are a DTE (units of b), converted to m and um with the scales.
 DTE_COLUMNS = ('dte_min', 'dte_max', 'dte_mean', 'dte_rms', 'dte_std')
@@ -50,6 +53,16 @@ def to_dataset(results, meta):
         coords['rpm'] = ('omega', rpm)
         coords['mesh_frequency_hz'] = ('omega', scales['teeth_p'] * rpm / 60.0)
     variables = {c: (('direction', 'omega'), v) for c, v in data.items()}
+    # A sweep run with lyapunov=True: the exponent, its error and the regime label.
+    extras = [d for d in directions if getattr(results[d], 'extra', None)]
+    for c in (LYAPUNOV_COLUMNS if extras else ()):
+        text = c == 'regime'
+        v = np.full(shape, '' if text else np.nan, dtype=object if text else float)
+        for i, d in enumerate(directions):
+            r = results[d]
+            if getattr(r, 'extra', None) and c in r.extra:
+                v[i, np.searchsorted(omega, np.asarray(r.omega, float))] = r.extra[c]
+        variables[c] = (('direction', 'omega'), v.astype(str) if text else v)
     variables['poincare_dte'] = (('direction', 'omega', 'index'), points[..., 0])
     variables['poincare_dte_rate'] = (('direction', 'omega', 'index'), points[..., 1])
     if scales:

@@ -121,12 +121,17 @@ def _raise_failed(out, files, note):
 
 def versions():
     """Versions of the interpreter and of the libraries that shape the numbers."""
-    import numba
-    import scipy
+    from importlib import metadata
 
     from .. import __version__
+
+    def version(name):  # from the installed metadata: importing numba costs 0.5 s
+        try:
+            return metadata.version(name)
+        except metadata.PackageNotFoundError:
+            return None
     return {'gear_dyn_ros': __version__, 'python': platform.python_version(),
-            'numpy': np.__version__, 'numba': numba.__version__, 'scipy': scipy.__version__,
+            'numpy': np.__version__, 'numba': version('numba'), 'scipy': version('scipy'),
             'platform': platform.platform()}
 
 

@@ -19,7 +19,6 @@ from concurrent.futures import ProcessPoolExecutor
 import multiprocessing
 import os
 import queue as queue_mod
-import sys
 import time
 
 import numpy as np
@@ -28,6 +27,7 @@ from .builder import (END_STATE_COLUMNS, STAT_COLUMNS, SweepBuilder,  # noqa: F4
                       SweepResult)
 from .lyapunov import classify, largest_lyapunov, LyapunovEstimate
 from .poincare import response_period
+from .progress import Progress
 from .restart import end_state
 from ..core.errors import ConfigError, IntegrationError
 from ..core.settings import (DIRECTIONS, IntegratorSettings, ordered, SamplingSettings,
@@ -197,37 +197,6 @@ def _with_progress(task, progress):
     """
     task = tuple(task) + (None,) * max(0, 5 - len(task))
     return task[:5] + (progress,) + task[6:]
-
-
-class Progress:
-    """
-    A progress bar with rate and ETA on stderr (tqdm), silent unless ``enabled``.
-
-    Callers enable it only on a terminal (``sys.stderr.isatty()``), so logs and pipes get
-    no carriage-return lines; tqdm is imported only then.
-    """
-
-    def __init__(self, total, enabled, unit='frequency', desc='sweep'):
-        self.total = max(int(total), 1)
-        self.enabled = bool(enabled)
-        self.done = 0
-        self.bar = None
-        if self.enabled:
-            from tqdm import tqdm
-            self.bar = tqdm(total=self.total, desc=desc, unit=unit, file=sys.stderr,
-                            dynamic_ncols=True, smoothing=0.1, leave=True)
-
-    def add(self, n):
-        """Count ``n`` more done and redraw (tqdm limits the redraw rate)."""
-        self.done += n
-        if self.bar is not None:
-            self.bar.update(n)
-
-    def close(self):
-        """End the line."""
-        if self.bar is not None:
-            self.bar.close()
-            self.bar = None
 
 
 def run_tasks(tasks, workers=None, progress=False):

@@ -214,6 +214,7 @@ def build_parser():
                          'ramp when the speed changes during at least half the time after '
                          'the start-up plateau, else plateaus')
     an.add_argument('--no-plots', action='store_true', help='tables and result file only')
+    an.add_argument('--no-progress', action='store_true', help='no progress bar')
 
     st = sub.add_parser('study', help="reproduce a study: 'paper' runs every dynamic study "
                         "of the reference paper's section 3 and writes report.md")
@@ -555,7 +556,8 @@ def cmd_analyze(args):
     from ..bags.segments import analyze_bag_file, save_analysis
 
     window = WindowSettings(transient=args.transient, record=args.record)
-    analysis = analyze_bag_file(args.bag, window=window, at=args.at or (), mode=args.mode)
+    analysis = analyze_bag_file(args.bag, window=window, at=args.at or (), mode=args.mode,
+                                progress=not args.no_progress and sys.stderr.isatty())
     if args.at and analysis.ramp is not None:
         raise ConfigError(f'--at {args.at[0]}: {args.bag} has no steps to pick from (a ramp)')
     for i, w in enumerate(analysis.warnings):
