@@ -32,6 +32,8 @@
   <exec_depend>python3-numba</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
   <!-- xarray (gear_dyn_ros.load_result) has no rosdep key: pip, see setup.py -->
+  <!-- dask and distributed (gear-dyn calibrate's executor) have no rosdep key in
+       ros/rosdistro rosdep/python.yaml (checked 2026-08 snapshot): pip, see setup.py -->
   <!-- pip key; pulls mcap (and its zstd/lz4 codecs) -->
   <exec_depend>mcap-ros2-support</exec_depend>
 

@@ -24,7 +24,8 @@ setup(
     # module (test/test_packaging.py).
     install_requires=['numpy>=1.24', 'scipy>=1.10', 'numba>=0.59', 'matplotlib>=3.7',
                       'pyyaml>=6.0', 'mcap>=1.1', 'mcap-ros2-support>=0.5', 'zstandard',
-                      'lz4', 'xarray>=2023.1', 'tqdm>=4.60'],
+                      'lz4', 'xarray>=2023.1', 'tqdm>=4.60', 'dask>=2023.1',
+                      'distributed>=2023.1'],
     zip_safe=False,
     maintainer='gear_dyn_ros maintainers',
     maintainer_email='maintainers@gear-dyn-ros.invalid',

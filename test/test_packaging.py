@@ -39,6 +39,9 @@ PYTHON_DEPS = {
     # no rosdep key exists for xarray (rosdep/python.yaml): pip only, via install_requires
     'xarray': ('xarray', None),
     'tqdm': ('tqdm', 'python3-tqdm'),
+    # no rosdep key for dask or distributed (rosdep/python.yaml): pip only; the code
+    # imports dask.distributed, which the distributed package provides
+    'dask': ('dask', None),
 }
 
 

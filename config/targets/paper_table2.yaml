@@ -16,6 +16,19 @@ source: Molaie et al., Table 2 (properties of starting and ending points of sepa
   backside contact for the forward motion)
 flank: forward
 omega: [0.2, 3.5, 0.002]
+# contact_rule exclusive: the paper classifies each frequency by its minimum lambda bar
+# (section 3.1: separation while it stays in -1 .. 1, backside contact once it passes -1),
+# so a separation band ends where backside contact begins (A ends at 0.5072, A' starts at
+# 0.5062). extra_bands penalize: the table lists every band the paper found.
+contact_rule: exclusive
+extra_bands: penalize
+# Section 3.2 (Fig. 25, forward motion): "the first harmonic [of the mesh stiffness] ...
+# about 5 time higher than the second harmonic's values and values are insignificant from
+# harmonic number 6th". As soft priors on the candidate's relative stiffness harmonics:
+# ln(A1 / (5 A2)) / 0.3 (a factor 1.35 is one sigma) and sqrt(sum_{j>=6} A_j^2) / 0.005.
+priors:
+  - {kind: harmonic_ratio, series: stiffness, harmonics: [1, 2], ratio: 5.0, sigma: 0.3}
+  - {kind: small_harmonics, series: stiffness, from: 6, sigma: 0.005}
 features:
   - {kind: band, contact: separation, direction: down, label: A,
      start: {omega: 2.1043, dte_min: 0.9967, dte_max: 1.5879},

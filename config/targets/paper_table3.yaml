@@ -10,6 +10,12 @@ source: Molaie et al., Table 3 (properties of starting and ending points of sepa
   backside contact for the reverse motion)
 flank: reverse
 omega: [0.2, 3.5, 0.002]
+# contact_rule exclusive: the paper classifies each frequency by its minimum lambda bar
+# (section 3.1: separation while it stays in -1 .. 1, backside contact once it passes -1),
+# so a separation band ends where backside contact begins (A ends at 0.5072, A' starts at
+# 0.5062). extra_bands penalize: the table lists every band the paper found.
+contact_rule: exclusive
+extra_bands: penalize
 features:
   - {kind: band, contact: separation, direction: down, label: A,
      start: {omega: 2.0418, dte_min: 0.9993, dte_max: 2.1285},

@@ -18,6 +18,7 @@ from pathlib import Path
 import re
 import sys
 
+from .calibrate import add_parser as add_calibrate_parser, cmd_calibrate
 from .. import __version__
 from ..core.config import list_presets, load_config, parse_override
 from ..core.errors import ConfigError, GearDynError
@@ -251,6 +252,7 @@ def build_parser():
     ri.add_argument('--out', type=Path, metavar='FILE', help='output file, must not exist '
                     '(default: <bag stem>.reindexed.mcap next to the bag)')
 
+    add_calibrate_parser(sub)
     sub.add_parser('presets', help='list the gear-pair presets found')
     return parser
 
@@ -685,7 +687,8 @@ def main(argv=None):
             return 0
         return {'sweep': cmd_sweep, 'simulate': cmd_simulate, 'plot': cmd_plot,
                 'analyze': cmd_analyze, 'study': cmd_study, 'orbits': cmd_orbits,
-                'stiffness': cmd_stiffness, 'bag': cmd_bag}[args.command](args)
+                'stiffness': cmd_stiffness, 'bag': cmd_bag,
+                'calibrate': cmd_calibrate}[args.command](args)
     except UsageError as exc:
         print(one_line(exc), file=sys.stderr)
         return EXIT_ERROR
