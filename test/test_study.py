@@ -22,6 +22,7 @@ from gear_dyn_ros.analysis.sweep import omega_grid, STAT_COLUMNS, SweepResult
 from gear_dyn_ros.app import study
 from gear_dyn_ros.app.study import (check_backlash, check_damping, check_forward,
                                     check_reverse)
+from gear_dyn_ros.core.config import load_config
 from gear_dyn_ros.core.settings import split_settings
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -156,7 +157,10 @@ def test_forward_rules_disagree_when_nothing_separates():
     # A linear response (large load): contact everywhere, period 1 everywhere.
     findings, rows = check_forward(sweeps())
     assert rows == []
-    assert finding(findings, PERIODIC).verdict == 'agree'
+    # Periodic throughout, but the statement's jump at case D (W ~ 1/3) is missing.
+    periodic = finding(findings, PERIODIC)
+    assert periodic.verdict == 'partly'
+    assert 'case D' in periodic.why
     soft = finding(findings, SOFTENING)
     assert soft.verdict == 'disagree'
     assert soft.ours.endswith('lasts down to nan; sweeping up it ends at nan.')
@@ -285,6 +289,20 @@ def test_backlash_stiffness_rule_disagrees_unless_stiffness_falls_at_every_step(
     assert f.verdict == 'disagree'
 
 
+def test_backlash_stiffness_rule_is_not_compared_for_a_calibrated_preset():
+    studies, scales, _ = backlash_studies((1, 0, 0, 0), (1, 2, 3, 4))
+    f = check_backlash(studies, scales, None)[2]
+    assert (f.verdict, f.ours) == ('not compared', 'not re-estimated: this preset keeps its '
+                                   'calibrated stiffness at every backlash.')
+
+
+def test_transverse_backlash_is_converted_to_the_normal_line_of_action():
+    cfg = {'normal_pressure_angle': 20.0, 'spiral_angle': 35.0}
+    b = study.normal_half_backlash(cfg, 0.01)
+    assert b == pytest.approx(0.01 * 0.0254 * np.cos(np.radians(20)) * np.cos(np.radians(35)))
+    assert b < 0.01 * 0.0254
+
+
 def test_backlash_contact_rule_disagrees_when_backside_contact_grows_with_backlash():
     contact = check_backlash(*backlash_studies((0, 2, 3, 0), (1, 2, 3, 4)))[0]
     assert contact.ours == ('frequencies with backside contact: b=0.01in: 0, b=0.02in: 4, '
@@ -293,7 +311,7 @@ def test_backlash_contact_rule_disagrees_when_backside_contact_grows_with_backla
     assert 'any backlash' not in contact.why
 
 
-def damping_studies(amplitude, backside, odd):
+def damping_studies(amplitude, backside, odd, chaotic=(0, 0, 0)):
     """
     Return check_damping's input: per damping ratio, peak-to-peak, backside and periods.
 
@@ -301,19 +319,21 @@ def damping_studies(amplitude, backside, odd):
     frequencies with backside contact and ``odd[i]`` of period 2; the down sweep is calm.
     """
     studies = {}
-    for k, a, n, m in zip(DAMPING_KEYS, amplitude, backside, odd):
+    for k, a, n, m, c in zip(DAMPING_KEYS, amplitude, backside, odd, chaotic):
         band = [(0.5, 0.5 + 0.01 * (n - 1))] if n else []
-        studies[k] = {'up': sweep_result('up', backside=band, amplitude=a,
-                                         period=dict.fromkeys(GRID[:m], 2)),
+        periods = dict.fromkeys(GRID[:m], 2)
+        periods.update(dict.fromkeys(GRID[m:m + c], 0))
+        studies[k] = {'up': sweep_result('up', backside=band, amplitude=a, period=periods),
                       'down': sweep_result('down', amplitude=0.1)}
     return studies
 
 
 @pytest.mark.parametrize('amplitude, backside, odd, verdicts', [
-    ((0.9, 0.5, 0.2), (5, 2, 0), (3, 1, 0), ('agree', 'agree', 'agree')),
-    ((0.9, 0.5, 0.2), (5, 5, 5), (0, 0, 4), ('agree', 'agree', 'agree')),
+    # Subharmonic (period 2) responses only: nothing chaotic, so at most partly.
+    ((0.9, 0.5, 0.2), (5, 2, 0), (3, 1, 0), ('agree', 'agree', 'partly')),
+    ((0.9, 0.5, 0.2), (5, 5, 5), (0, 0, 4), ('agree', 'agree', 'partly')),
     ((0.2, 0.5, 0.9), (0, 0, 0), (0, 0, 0), ('disagree', 'not shown', 'disagree')),
-    ((0.5, 0.6, 0.3), (0, 0, 0), (2, 0, 0), ('disagree', 'not shown', 'agree')),
+    ((0.5, 0.6, 0.3), (0, 0, 0), (2, 0, 0), ('disagree', 'not shown', 'partly')),
 ])
 def test_damping_rules_verdicts_and_counts(amplitude, backside, odd, verdicts):
     findings = check_damping(damping_studies(amplitude, backside, odd))
@@ -323,8 +343,23 @@ def test_damping_rules_verdicts_and_counts(amplitude, backside, odd, verdicts):
     assert findings[1].ours == 'frequencies with backside contact: ' + ', '.join(
         f'{k}: {n}' for k, n in zip(DAMPING_KEYS, backside)) + '.'
     assert findings[2].ours == 'frequencies not of period 1: ' + ', '.join(
-        f'{k}: {n}' for k, n in zip(DAMPING_KEYS, odd)) + '.'
+        f'{k}: {n}' for k, n in zip(DAMPING_KEYS, odd)) + (
+        '; of them with no period up to 32 (chaotic or quasi-periodic): ') + ', '.join(
+        f'{k}: 0' for k in DAMPING_KEYS) + '.'
+    assert (findings[2].why == 'no chaotic (aperiodic) response found') == any(odd)
     assert (findings[1].why == '') == (backside[0] > 0)
+
+
+def test_damping_chaos_rule_agrees_only_with_chaotic_and_subharmonic_changing_with_damping():
+    both = check_damping(damping_studies((0.9, 0.5, 0.2), (0, 0, 0), (3, 1, 0), (2, 0, 0)))[2]
+    assert (both.verdict, both.why) == ('agree', '')
+    assert both.ours.endswith('(chaotic or quasi-periodic): zeta=0.01: 2, zeta=0.03: 0, '
+                              'zeta=0.05: 0.')
+    only_chaos = check_damping(damping_studies((0.9, 0.5, 0.2), (0, 0, 0), (0, 0, 0),
+                                               (2, 0, 0)))[2]
+    assert (only_chaos.verdict, only_chaos.why) == ('partly', 'no subharmonic response found')
+    same = check_damping(damping_studies((0.9, 0.5, 0.2), (0, 0, 0), (1, 1, 1), (1, 1, 1)))[2]
+    assert (same.verdict, same.why) == ('partly', 'the same count at every damping')
 
 
 def test_damping_contact_rule_disagrees_when_backside_contact_grows_with_damping():
@@ -366,7 +401,7 @@ def test_regime_verdicts_compare_the_recorded_period_with_the_papers(monkeypatch
 
 
 @pytest.fixture(scope='module')
-def paper_study(tmp_path_factory):
+def paper_study_root(tmp_path_factory):
     """Run ``gear-dyn study paper`` once on a coarse grid; return its output folder."""
     out = tmp_path_factory.mktemp('study') / 'study'
     env = dict(os.environ)
@@ -377,6 +412,54 @@ def paper_study(tmp_path_factory):
                        timeout=600)
     assert r.returncode == 0, r.stderr
     return out
+
+
+@pytest.fixture(scope='module')
+def paper_study(paper_study_root):
+    """Return the folder of the estimated preset's study (nasa_12_36)."""
+    return paper_study_root / 'nasa_12_36'
+
+
+def test_paper_study_top_report_sets_each_presets_verdicts_side_by_side(paper_study_root):
+    presets = [p for p in study.PRESETS if (paper_study_root / p / 'report.md').is_file()]
+    assert presets[0] == 'nasa_12_36'
+    per = {p: report_findings(paper_study_root / p) for p in presets}
+    top = (paper_study_root / 'report.md').read_text()
+    free, fitted = top.split('## Findings no calibration was fitted to', 1)[1].split(
+        '## Findings on numbers a calibration was fitted to', 1)
+    rows = {}
+    for part, name in ((free, 'free'), (fitted, 'fitted')):
+        for line in part.splitlines():
+            if line.startswith('| 3.'):
+                cells = [c.strip() for c in line.split('|')[1:-1]]
+                rows[cells[1]] = (name, cells[2:])
+    assert set(rows) == set(per['nasa_12_36'])
+    for paper, (group, cells) in rows.items():
+        assert len(cells) == len(presets)
+        for preset, cell in zip(presets, cells):
+            ours, verdict, why = per[preset][paper]
+            assert cell == f'**{verdict}**' + (' (FITTED)' if why.startswith('FITTED') else
+                                               '') + f': {ours}'
+        # A finding any preset was fitted to is never listed with the checks.
+        assert (group == 'fitted') == any(per[p][paper][2].startswith('FITTED')
+                                          for p in presets)
+    # The estimate was fitted to nothing.
+    assert not any(why.startswith('FITTED') for _, _, why in per['nasa_12_36'].values())
+
+
+def test_table_findings_score_each_band_of_the_paper():
+    fw = sweeps(up={'separation': [(0.85, 1.15), (1.89, 2.11)]},
+                down={'separation': [(0.51, 2.1)], 'backside': [(0.47, 0.5)]})
+    found = {f.paper: f for f in study.check_table(fw, 'table2')}
+    assert len(found) == 9
+    a_up = found['Table 2 case A, separation sweeping up: W = 1.8911 -> 2.1062.']
+    # The edges are there (within 0.01), the synthetic lambda bar levels are not.
+    assert a_up.verdict == 'partly'
+    assert a_up.ours.startswith('W = 1.8900 -> 2.1100; largest error')
+    d_up = found['Table 2 case D, separation sweeping up: W = 0.3266 -> 0.3362.']
+    assert (d_up.verdict, d_up.ours) == ('disagree', 'no such band.')
+    assert found['Table 2: no backside contact sweeping up.'].verdict == 'agree'
+    assert {f.basis for f in found.values()} == {'table2'}
 
 
 def read_csv(path):
@@ -418,7 +501,8 @@ def test_paper_study_writes_every_figure_heading_and_finding(paper_study):
     for name in ('forward', 'reverse') + BACKLASH_KEYS + DAMPING_KEYS:
         assert (paper_study / name / 'summary.csv').exists(), name
     found = report_findings(paper_study)
-    assert len(found) == 17
+    # 17 statements, Table 2 band by band (8 bands, 1 'no band'), Table 3 (6 + 2).
+    assert len(found) == 17 + 9 + 8
     verdicts = [v for _, v, _ in found.values()]
     assert set(verdicts) <= {'agree', 'partly', 'disagree', 'not shown'}
     counts = {v: verdicts.count(v) for v in ('agree', 'partly', 'disagree', 'not shown')}
@@ -434,11 +518,12 @@ def test_paper_study_forward_findings_follow_from_the_forward_csv_files(paper_st
     low = s['up']['omega'] <= 0.46
     k, n = int(np.sum(s['up']['period'][low] == 1)), int(low.sum())
     assert n > 0
-    assert reported(found, PERIODIC)[:2] == (
-        f'{k} of {n} up-sweep frequencies below 0.46 have period 1.',
-        'agree' if k == n else 'partly')
     sep_up = [(float(e['start_omega']), float(e['end_omega'])) for e in events
               if e['direction'] == 'up' and e['kind'] == 'separation']
+    band_d = any(a <= 0.3562 and b >= 0.3066 for a, b in sep_up)
+    assert reported(found, PERIODIC)[:2] == (
+        f'{k} of {n} up-sweep frequencies below 0.46 have period 1.',
+        ('agree' if band_d else 'partly') if k == n else 'partly' if k else 'disagree')
     near = all(any(a - 0.06 <= w <= b + 0.06 for a, b in sep_up) for w in (1 / 3, 0.5, 1, 2))
     assert reported(found, SEPARATION)[:2] == (
         'separation bands sweeping up: ' + ', '.join(f'{a:.2f}-{b:.2f}' for a, b in sep_up),
@@ -501,7 +586,8 @@ def test_paper_study_backlash_and_damping_findings_follow_from_their_csv_files(p
         return all(a >= b for a, b in zip(v, v[1:]))
 
     back = per_study(BACKLASH_KEYS, n_backside)
-    um = {k: peak_to_peak(summary(paper_study, k)) * (b * study.INCH) * 1e6
+    cfg = load_config('nasa_12_36')
+    um = {k: peak_to_peak(summary(paper_study, k)) * study.normal_half_backlash(cfg, b) * 1e6
           for k, b in zip(BACKLASH_KEYS, study.BACKLASH_IN)}
     ours, verdict, _ = reported(found, 'Increasing the backlash decreases')
     assert ours == 'frequencies with backside contact: ' + listing(back, str)
@@ -527,9 +613,16 @@ def test_paper_study_backlash_and_damping_findings_follow_from_their_csv_files(p
         'frequencies with backside contact: ' + listing(back, str),
         'agree' if falls(back) and back[DAMPING_KEYS[0]] > 0 else 'not shown')
     odd = per_study(DAMPING_KEYS, lambda s: int(sum(np.sum(s[d]['period'] != 1) for d in s)))
-    assert reported(found, 'Chaotic and subharmonic')[:2] == (
-        'frequencies not of period 1: ' + listing(odd, str),
-        'agree' if any(odd.values()) else 'disagree')
+    chaos = per_study(DAMPING_KEYS, lambda s: int(sum(np.sum(s[d]['period'] == 0)
+                                                      for d in s)))
+    ours, verdict, _ = reported(found, 'Chaotic and subharmonic')
+    assert ours == ('frequencies not of period 1: ' + listing(odd, str)[:-1] + '; of them '
+                    'with no period up to 32 (chaotic or quasi-periodic): '
+                    + listing(chaos, str))
+    if not any(odd.values()):
+        assert verdict == 'disagree'
+    elif not any(chaos.values()):
+        assert verdict == 'partly'
 
 
 def test_paper_study_fig24_verdicts_follow_from_each_regimes_recorded_period(paper_study):

@@ -68,6 +68,19 @@ def contact_factor(pressure_angle, spiral_angle):
     return math.cos(pressure_angle) * math.cos(spiral_angle)
 
 
+def normal_backlash(transverse, pressure_angle, spiral_angle):
+    """
+    Return the backlash along the normal line of action from a transverse backlash.
+
+    The model's b (and a gear-pair file's ``backlash``) lie along the normal line of action
+    of the mean point; a transverse (circumferential, on the mean pitch circle) backlash
+    j_t is seen there as j_n = j_t cos(alpha_n) cos(beta_m) (ISO 23509 / AGMA 2005: the
+    projection onto the normal plane and the tooth normal), the same factor
+    a = :func:`contact_factor` as eq. (3).  Angles in radians; any length unit.
+    """
+    return transverse * contact_factor(pressure_angle, spiral_angle)
+
+
 @dataclass(frozen=True)
 class Dimensionless:
     """
