@@ -366,65 +366,152 @@ def macro_step(y, nxt, m, maps, grid, k, branch, dt, substeps, phase, w, coef, m
     return branch, OK
 
 
-@kernel
-def run_steps(x, n_steps, maps, grid, substeps, w, coef, meta, phase0, stride, out, poincare,
-              acc, record):
-    """
-    Advance the state ``x`` (X_* columns) by ``n_steps`` fixed steps.
+# Cursor of a run (an int64 array, so that the run state crosses kernel calls by value).
+C_STEP = 0       # macro steps done
+C_K = 1          # grid index of the state
+C_BRANCH = 2     # branch of the state
+C_OUT = 3        # samples written
+C_POINCARE = 4   # Poincare points written
+C_PENDING = 5    # branch at the end of the crossing step held in ``nxt`` (-1: none)
+C_SIZE = 6
 
-    One (macro) step lasts one mesh period / ``maps.shape[1]`` and is ``substeps`` RK4
-    steps, taken as :func:`macro_step` does (written out here: this is the hot loop, so
-    scalar indexing, no views, and no kernel call taking arrays on the common path: the
-    branch test uses the scalar bounds of the current branch).  Every ``stride`` steps
-    (stride > 0) a sample (O_* columns: time, branch, output, state) is written to
-    ``out``.  At phase index 0 the Poincare point (the state) is written to ``poincare``.
-    With ``record`` the statistics accumulator ``acc`` is updated.  Returns the number of
-    samples and Poincare points written, and a status (on a failure ``x`` holds the state
-    before the failing step).
+
+@kernel(refcount=False)
+def glide2(y, nxt, cur, n_steps, maps, grid, dt, coef, meta, stride, out, poincare, acc,
+           record, tau0):
     """
+    Run the hot loop of :func:`run_steps` for n = 2: tabulated steps, state in registers.
+
+    Runs macro steps from ``cur`` (C_* entries) on until ``n_steps`` are done (returns
+    False) or a step needs :func:`crossing_macro` (returns True; ``y`` holds the state
+    before it, ``cur`` the position).  With ``cur[C_PENDING]`` >= 0 the first step is
+    taken as given: its end state in ``nxt``, its end branch ``cur[C_PENDING]``.  The same
+    arithmetic, in the same order, as the general loop :func:`glide` (a test ties them
+    bit for bit); scalar indexing only, no calls on the common path, no reference counts.
+    """
+    rows = meta[M_ROWS]
+    fold = meta[M_FOLD]
+    g0 = coef[rows, 0]
+    g1 = coef[rows, 1]
+    n_grid = maps.shape[1]
+    step = cur[C_STEP]
+    k = cur[C_K]
+    branch = cur[C_BRANCH]
+    n_out = cur[C_OUT]
+    n_poincare = cur[C_POINCARE]
+    pending = cur[C_PENDING]
+    cur[C_PENDING] = -1
+    y0 = y[0, 0]
+    y1 = y[1, 0]
+    lo, lo_in, hi, hi_in = bounds(branch, coef, meta)
+    col = 1 + 9 * branch + 3 * G_RATE
+    crossing = False
+    while step < n_steps:
+        k_end = k + 1
+        if pending >= 0:
+            z0 = nxt[0, 0]
+            z1 = nxt[1, 0]
+            branch_end = pending
+            pending = -1
+        else:
+            u0 = -grid[k, 0]
+            u1 = -grid[k_end, 0]
+            z0 = maps[branch, k, 0, 0] * y0 + maps[branch, k, 0, 1] * y1 + maps[branch, k, 0, 2]
+            u0 += g0 * y0
+            u1 += g0 * z0
+            z1 = maps[branch, k, 1, 0] * y0 + maps[branch, k, 1, 1] * y1 + maps[branch, k, 1, 2]
+            u0 += g1 * y1
+            u1 += g1 * z1
+            m0 = dt * (grid[k, col + 2] + grid[k, col] * y0 + grid[k, col + 1] * y1)
+            m1 = dt * (grid[k_end, col + 2] + grid[k_end, col] * z0 + grid[k_end, col + 1] * z1)
+            if not inside(u1, lo, lo_in, hi, hi_in) or (
+                    m0 * m1 < 0.0 and grazes(u0, m0, u1, m1, lo, lo_in, hi, hi_in)):
+                crossing = True
+                break
+            branch_end = branch
+            if record:
+                acc[S_TIME + branch] += dt
+        if record:
+            c0 = 1 + 9 * branch + 3 * G_FOLD
+            c1 = 1 + 9 * branch_end + 3 * G_FOLD
+            _extremum(acc, y0 if fold == 0 else y1,
+                      grid[k, c0 + 2] + grid[k, c0] * y0 + grid[k, c0 + 1] * y1,
+                      z0 if fold == 0 else z1,
+                      grid[k_end, c1 + 2] + grid[k_end, c1] * z0 + grid[k_end, c1 + 1] * z1, dt)
+            fold_sample(acc, z0 if fold == 0 else z1)
+        y0 = z0
+        y1 = z1
+        if branch_end != branch:
+            branch = branch_end
+            lo, lo_in, hi, hi_in = bounds(branch, coef, meta)
+            col = 1 + 9 * branch + 3 * G_RATE
+        step += 1
+        k = 0 if k_end == n_grid else k_end
+        if stride > 0 and k % stride == 0:
+            oc = 1 + 9 * branch + 3 * G_OUT
+            out[n_out, O_TAU] = tau0 + step * dt
+            out[n_out, O_BRANCH] = branch
+            out[n_out, O_OUT] = grid[k_end, oc + 2] + grid[k_end, oc] * y0 + grid[
+                k_end, oc + 1] * y1
+            out[n_out, O_STATE] = y0
+            out[n_out, O_STATE + 1] = y1
+            n_out += 1
+        if k == 0 and poincare.shape[0] > n_poincare:
+            poincare[n_poincare, 0] = y0
+            poincare[n_poincare, 1] = y1
+            n_poincare += 1
+    y[0, 0] = y0
+    y[1, 0] = y1
+    cur[C_STEP] = step
+    cur[C_K] = k
+    cur[C_BRANCH] = branch
+    cur[C_OUT] = n_out
+    cur[C_POINCARE] = n_poincare
+    return crossing
+
+
+@kernel(refcount=False)
+def glide(y, nxt, cur, n_steps, maps, grid, dt, coef, meta, stride, out, poincare, acc,
+          record, tau0):
+    """:func:`glide2` for any state size n (the reference the n = 2 loop is tied to)."""
     n = meta[M_N]
     rows = meta[M_ROWS]
     fold = meta[M_FOLD]
     n_grid = maps.shape[1]
-    dt = 2.0 * np.pi / (n_grid * w)
-    vals, blk = new_workspace(coef, meta, 1)
-    y = np.empty((n, 1))
-    nxt = np.empty((n, 1))
-    for i in range(n):
-        y[i, 0] = x[X_STATE + i]
-    k = int(x[X_INDEX])
-    branch = int(x[X_BRANCH])
+    step = cur[C_STEP]
+    k = cur[C_K]
+    branch = cur[C_BRANCH]
+    n_out = cur[C_OUT]
+    n_poincare = cur[C_POINCARE]
+    pending = cur[C_PENDING]
+    cur[C_PENDING] = -1
     lo, lo_in, hi, hi_in = bounds(branch, coef, meta)
     col = grid_col(branch, G_RATE, n)
-    tau0 = x[X_TAU]
-    tau = tau0
-    n_out = 0
-    n_poincare = 0
-    status = OK
-    for step in range(n_steps):
+    crossing = False
+    while step < n_steps:
         k_end = k + 1
-        u0 = -grid[k, 0]
-        u1 = -grid[k_end, 0]
-        for i in range(n):
-            acc_i = maps[branch, k, i, 0] * y[0, 0]
-            for j in range(1, n):
-                acc_i += maps[branch, k, i, j] * y[j, 0]
-            nxt[i, 0] = acc_i + maps[branch, k, i, n]
-            u0 += coef[rows, i] * y[i, 0]
-            u1 += coef[rows, i] * nxt[i, 0]
-        branch_end = branch
-        if not inside(u1, lo, lo_in, hi, hi_in) or grazes(
-                u0, dt * _rate(grid, k, col, y, 0, n), u1, dt * _rate(grid, k_end, col, nxt, 0, n),
-                lo, lo_in, hi, hi_in):
+        if pending >= 0:
+            branch_end = pending
+            pending = -1
+        else:
+            u0 = -grid[k, 0]
+            u1 = -grid[k_end, 0]
             for i in range(n):
-                nxt[i, 0] = y[i, 0]
-            branch_end, status = crossing_macro(nxt, 1, phase0 + 2.0 * np.pi * k / n_grid,
-                                                dt / substeps, substeps, branch, w, coef,
-                                                meta, vals, blk, acc, record)
-            if status != OK:
+                acc_i = maps[branch, k, i, 0] * y[0, 0]
+                for j in range(1, n):
+                    acc_i += maps[branch, k, i, j] * y[j, 0]
+                nxt[i, 0] = acc_i + maps[branch, k, i, n]
+                u0 += coef[rows, i] * y[i, 0]
+                u1 += coef[rows, i] * nxt[i, 0]
+            m0 = dt * _rate(grid, k, col, y, 0, n)
+            m1 = dt * _rate(grid, k_end, col, nxt, 0, n)
+            if not inside(u1, lo, lo_in, hi, hi_in) or (
+                    m0 * m1 < 0.0 and grazes(u0, m0, u1, m1, lo, lo_in, hi, hi_in)):
+                crossing = True
                 break
-        elif record:
-            acc[S_TIME + branch] += dt
+            branch_end = branch
+            if record:
+                acc[S_TIME + branch] += dt
         if record:
             _extremum(acc, y[fold, 0], _rate(grid, k, grid_col(branch, G_FOLD, n), y, 0, n),
                       nxt[fold, 0],
@@ -436,10 +523,10 @@ def run_steps(x, n_steps, maps, grid, substeps, w, coef, meta, phase0, stride, o
             branch = branch_end
             lo, lo_in, hi, hi_in = bounds(branch, coef, meta)
             col = grid_col(branch, G_RATE, n)
-        tau = tau0 + (step + 1) * dt
+        step += 1
         k = 0 if k_end == n_grid else k_end
         if stride > 0 and k % stride == 0:
-            out[n_out, O_TAU] = tau
+            out[n_out, O_TAU] = tau0 + step * dt
             out[n_out, O_BRANCH] = branch
             out[n_out, O_OUT] = _rate(grid, k_end, grid_col(branch, G_OUT, n), y, 0, n)
             for i in range(n):
@@ -449,9 +536,66 @@ def run_steps(x, n_steps, maps, grid, substeps, w, coef, meta, phase0, stride, o
             for i in range(n):
                 poincare[n_poincare, i] = y[i, 0]
             n_poincare += 1
-    x[X_TAU] = tau
+    cur[C_STEP] = step
+    cur[C_K] = k
+    cur[C_BRANCH] = branch
+    cur[C_OUT] = n_out
+    cur[C_POINCARE] = n_poincare
+    return crossing
+
+
+@kernel
+def run_steps(x, n_steps, maps, grid, substeps, w, coef, meta, phase0, stride, out, poincare,
+              acc, record, general=False):
+    """
+    Advance the state ``x`` (X_* columns) by ``n_steps`` fixed steps.
+
+    One (macro) step lasts one mesh period / ``maps.shape[1]`` and is ``substeps`` RK4
+    steps, taken as :func:`macro_step` does: the tabulated map, unless the step ends in
+    another branch or its Hermite interpolant of u leaves the branch; then
+    :func:`crossing_macro` integrates it.  The tabulated steps run in :func:`glide2`
+    (n = 2) or :func:`glide` (any n, and with ``general``).  Every ``stride`` steps
+    (stride > 0) a sample (O_* columns: time, branch, output, state) is written to
+    ``out``.  At phase index 0 the Poincare point (the state) is written to ``poincare``.
+    With ``record`` the statistics accumulator ``acc`` is updated.  Returns the number of
+    samples and Poincare points written, and a status (on a failure ``x`` holds the state
+    before the failing step).
+    """
+    n = meta[M_N]
+    n_grid = maps.shape[1]
+    dt = 2.0 * np.pi / (n_grid * w)
+    vals, blk = new_workspace(coef, meta, 1)
+    y = np.empty((n, 1))
+    nxt = np.empty((n, 1))
+    for i in range(n):
+        y[i, 0] = x[X_STATE + i]
+    cur = np.zeros(C_SIZE, dtype=np.int64)
+    cur[C_K] = int(x[X_INDEX])
+    cur[C_BRANCH] = int(x[X_BRANCH])
+    cur[C_PENDING] = -1
+    tau0 = x[X_TAU]
+    status = OK
+    while True:
+        if n == 2 and not general:
+            crossing = glide2(y, nxt, cur, n_steps, maps, grid, dt, coef, meta, stride, out,
+                              poincare, acc, record, tau0)
+        else:
+            crossing = glide(y, nxt, cur, n_steps, maps, grid, dt, coef, meta, stride, out,
+                             poincare, acc, record, tau0)
+        if not crossing:
+            break
+        k = cur[C_K]
+        for i in range(n):
+            nxt[i, 0] = y[i, 0]
+        branch_end, status = crossing_macro(nxt, 1, phase0 + 2.0 * np.pi * k / n_grid,
+                                            dt / substeps, substeps, cur[C_BRANCH], w, coef,
+                                            meta, vals, blk, acc, record)
+        if status != OK:
+            break
+        cur[C_PENDING] = branch_end
+    x[X_TAU] = tau0 + cur[C_STEP] * dt
     for i in range(n):
         x[X_STATE + i] = y[i, 0]
-    x[X_INDEX] = k
-    x[X_BRANCH] = branch
-    return n_out, n_poincare, status
+    x[X_INDEX] = cur[C_K]
+    x[X_BRANCH] = cur[C_BRANCH]
+    return cur[C_OUT], cur[C_POINCARE], status
