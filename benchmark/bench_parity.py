@@ -15,7 +15,8 @@ Cases (NASA preset, forward flank, 32 samples per mesh period):
 - ``skip2000 W``: ``skip(2000)`` with the tables built (transient stepping);
 - ``tick W``: ``set_omega`` to a new W and ``step(n_mesh=30)`` (a ramping node's tick:
   table building plus 30 periods), per tick;
-- ``tables W``: ``set_omega`` to a new W and building the RK4 tables;
+- ``tables W``: ``set_omega`` to a new W and one sample (building the RK4 tables: all
+  branches in the old engine, the branches entered in ours);
 - ``direct W``: ``step_direct`` of one mesh period (a ramp tick without tables);
 - ``free``: ``step_free`` of 100 samples at W = lowest_mesh_omega / 2 (the time regime);
 - ``monodromy`` (ours only): one mesh period with its Jacobian.
@@ -78,7 +79,7 @@ def _cases(repeat):
 
         def tables(g=g, w=w, ticks=ticks):
             g.set_omega(w * (1.0 + 1e-4 * next(ticks)))
-            g._rk4_tables()
+            g.step(n_samples=1)
         res[f'tables {w}'] = _best(tables, 3 * repeat)
         g.set_omega(w)
         g.step_direct(32)

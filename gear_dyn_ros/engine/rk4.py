@@ -44,79 +44,92 @@ def grid_col(branch, which, n):
 
 
 @kernel(refcount=False)
-def _fill_grid(grid, k, phase, vals, slot, coef, meta):
-    """Tabulate h and every branch's G_* functionals at grid point k from vals[slot]."""
+def _fill_grid(grid, k, phase, vals, slot, branch, coef, meta):
+    """Tabulate h and ``branch``'s G_* functionals at grid point k from vals[slot]."""
     n = meta[M_N]
     rows = meta[M_ROWS]
     fold = meta[M_FOLD]
-    grid[k, 0] = vals[slot, n * (n + 1)]
-    for b in range(meta[M_BRANCHES]):
-        base = step_base(b, n)
-        rate = grid_col(b, G_RATE, n)
-        fcol = grid_col(b, G_FOLD, n)
-        for j in range(n + 1):
-            acc = 0.0
-            for i in range(n):
-                acc += coef[rows, i] * vals[slot, base + i * (n + 1) + j]
-            grid[k, rate + j] = acc
-            grid[k, fcol + j] = vals[slot, base + fold * (n + 1) + j]
-        grid[k, rate + n] -= vals[slot, base + n * (n + 1) + 1]
-        obase = eval_output(phase, b, FRESH, coef, meta, vals, V_HOLD)
-        ocol = grid_col(b, G_OUT, n)
-        for j in range(n + 1):
-            grid[k, ocol + j] = vals[V_HOLD, obase + j]
+    base = step_base(branch, n)
+    grid[k, 0] = vals[slot, base + n * (n + 1)]
+    rate = grid_col(branch, G_RATE, n)
+    fcol = grid_col(branch, G_FOLD, n)
+    for j in range(n + 1):
+        acc = 0.0
+        for i in range(n):
+            acc += coef[rows, i] * vals[slot, base + i * (n + 1) + j]
+        grid[k, rate + j] = acc
+        grid[k, fcol + j] = vals[slot, base + fold * (n + 1) + j]
+    grid[k, rate + n] -= vals[slot, base + n * (n + 1) + 1]
+    obase = eval_output(phase, branch, FRESH, coef, meta, vals, V_HOLD)
+    ocol = grid_col(branch, G_OUT, n)
+    for j in range(n + 1):
+        grid[k, ocol + j] = vals[V_HOLD, obase + j]
 
 
 @kernel
-def build_step_maps(n_steps, substeps, phase0, w, coef, meta):
+def build_step_maps(n_steps, coef, meta):
     """
-    Tabulate one mesh period of fixed RK4 steps as affine maps, for every branch.
+    Return empty tables for one mesh period of ``n_steps`` macro steps: no branch built yet.
 
-    Each of the ``n_steps`` macro steps is the composition of ``substeps`` RK4 steps of
-    size h = 2 pi / (W n_steps substeps); applying its map equals taking those RK4 steps
-    (to round-off).  Returns ``maps`` (n_branches, n_steps, n, n + 1), row i of [M | q]
-    for each branch and step, and ``grid`` (n_steps + 1, 1 + 3 n_branches (n + 1)): h and
-    the G_* functionals (:func:`grid_col`) at the macro-step boundaries phi_k = phase0 +
-    2 pi k / n_steps.  The coefficients of all branches at one phase share one cos/sin
-    pair.
+    ``maps`` (n_branches, n_steps, n, n + 1) will hold row i of [M | q] for each branch
+    and step, ``grid`` (n_steps + 1, 1 + 3 n_branches (n + 1)) h and each branch's G_*
+    functionals (:func:`grid_col`) at the macro-step boundaries phi_k = phase0 + 2 pi k /
+    n_steps, ``built`` (n_branches) whether a branch is tabulated.  The kernels tabulate
+    a branch (:func:`tabulate`) when the state first enters it, so a response that never
+    leaves one branch costs one branch's tables.
     """
     n = meta[M_N]
     nb = meta[M_BRANCHES]
+    return (np.empty((nb, n_steps, n, n + 1)), np.empty((n_steps + 1, 1 + 3 * nb * (n + 1))),
+            np.zeros(nb, dtype=np.int64))
+
+
+@kernel
+def tabulate(maps, grid, built, branch, substeps, phase0, w, coef, meta):
+    """
+    Tabulate one mesh period of fixed RK4 steps of ``branch`` as affine maps (if not yet).
+
+    Each of the n_steps macro steps is the composition of ``substeps`` RK4 steps of size
+    h = 2 pi / (W n_steps substeps); applying its map equals taking those RK4 steps (to
+    round-off).  Fills ``maps[branch]``, the branch's grid columns and h (see
+    :func:`build_step_maps`) and sets ``built[branch]``.
+    """
+    if built[branch]:
+        return
+    n = meta[M_N]
     cols = n + 1
+    n_steps = maps.shape[1]
     vals, blk = new_workspace(coef, meta, cols)
     n_fine = n_steps * substeps
     dphi = 2.0 * np.pi / n_fine
     h = dphi / w
-    rows = nb * step_rows(n)
-    maps = np.empty((nb, n_steps, n, cols))
-    grid = np.empty((n_steps + 1, 1 + 3 * nb * (n + 1)))
-    blocks = np.empty((nb, n, cols))
-    flat = blocks.reshape(nb * n, cols)
+    base = step_base(branch, n)
+    end = base + step_rows(n)
+    block = np.empty((n, cols))
     s0, s1, s2 = V_START, V_MID, V_END
-    eval_terms(phase0, FRESH, 0, rows, coef, meta, vals, s0)
+    eval_terms(phase0, FRESH, base, end, coef, meta, vals, s0)
     for k in range(n_steps):
-        _fill_grid(grid, k, phase0 + 0.5 * dphi * (2 * k * substeps), vals, s0, coef, meta)
-        for b in range(nb):
-            for i in range(n):
-                for j in range(cols):
-                    blocks[b, i, j] = 1.0 if i == j else 0.0
+        _fill_grid(grid, k, phase0 + 0.5 * dphi * (2 * k * substeps), vals, s0, branch, coef,
+                   meta)
+        for i in range(n):
+            for j in range(cols):
+                block[i, j] = 1.0 if i == j else 0.0
         for j in range(substeps):
             i0 = 2 * (k * substeps + j)
-            eval_terms(phase0 + 0.5 * dphi * (i0 + 1), FRESH, 0, rows, coef, meta, vals, s1)
-            eval_terms(phase0 + 0.5 * dphi * (i0 + 2), FRESH, 0, rows, coef, meta, vals, s2)
-            for b in range(nb):
-                if n == 2:
-                    rk4_cols2(flat, flat, 2 * b, cols, h, step_base(b, n), vals, s0, s1, s2)
-                else:
-                    rk4_block(blocks[b], blocks[b], cols, h, step_base(b, n), vals, s0, s1, s2,
-                              blk)
+            eval_terms(phase0 + 0.5 * dphi * (i0 + 1), FRESH, base, end - 2, coef, meta, vals,
+                       s1)
+            eval_terms(phase0 + 0.5 * dphi * (i0 + 2), FRESH, base, end, coef, meta, vals, s2)
+            if n == 2:
+                rk4_cols2(block, block, 0, cols, h, base, vals, s0, s1, s2)
+            else:
+                rk4_block(block, block, cols, h, base, vals, s0, s1, s2, blk)
             s0, s2 = s2, s0
-        for b in range(nb):
-            for i in range(n):
-                for j in range(cols):
-                    maps[b, k, i, j] = blocks[b, i, j]
-    _fill_grid(grid, n_steps, phase0 + 0.5 * dphi * (2 * n_fine), vals, s0, coef, meta)
-    return maps, grid
+        for i in range(n):
+            for j in range(cols):
+                maps[branch, k, i, j] = block[i, j]
+    _fill_grid(grid, n_steps, phase0 + 0.5 * dphi * (2 * n_fine), vals, s0, branch, coef,
+               meta)
+    built[branch] = 1
 
 
 @kernel(refcount=False)
@@ -545,8 +558,8 @@ def glide(y, nxt, cur, n_steps, maps, grid, dt, coef, meta, stride, out, poincar
 
 
 @kernel
-def run_steps(x, n_steps, maps, grid, substeps, w, coef, meta, phase0, stride, out, poincare,
-              acc, record, general=False):
+def run_steps(x, n_steps, maps, grid, built, substeps, w, coef, meta, phase0, stride, out,
+              poincare, acc, record, general=False):
     """
     Advance the state ``x`` (X_* columns) by ``n_steps`` fixed steps.
 
@@ -554,7 +567,8 @@ def run_steps(x, n_steps, maps, grid, substeps, w, coef, meta, phase0, stride, o
     steps, taken as :func:`macro_step` does: the tabulated map, unless the step ends in
     another branch or its Hermite interpolant of u leaves the branch; then
     :func:`crossing_macro` integrates it.  The tabulated steps run in :func:`glide2`
-    (n = 2) or :func:`glide` (any n, and with ``general``).  Every ``stride`` steps
+    (n = 2) or :func:`glide` (any n, and with ``general``); a branch is tabulated
+    (:func:`tabulate`) when the state enters it.  Every ``stride`` steps
     (stride > 0) a sample (O_* columns: time, branch, output, state) is written to
     ``out``.  At phase index 0 the Poincare point (the state) is written to ``poincare``.
     With ``record`` the statistics accumulator ``acc`` is updated.  Returns the number of
@@ -575,6 +589,7 @@ def run_steps(x, n_steps, maps, grid, substeps, w, coef, meta, phase0, stride, o
     cur[C_PENDING] = -1
     tau0 = x[X_TAU]
     status = OK
+    tabulate(maps, grid, built, cur[C_BRANCH], substeps, phase0, w, coef, meta)
     while True:
         if n == 2 and not general:
             crossing = glide2(y, nxt, cur, n_steps, maps, grid, dt, coef, meta, stride, out,
@@ -592,6 +607,7 @@ def run_steps(x, n_steps, maps, grid, substeps, w, coef, meta, phase0, stride, o
                                             meta, vals, blk, acc, record)
         if status != OK:
             break
+        tabulate(maps, grid, built, branch_end, substeps, phase0, w, coef, meta)
         cur[C_PENDING] = branch_end
     x[X_TAU] = tau0 + cur[C_STEP] * dt
     for i in range(n):

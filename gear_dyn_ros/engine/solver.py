@@ -337,8 +337,7 @@ class GearSolver:
                 raise ConfigError(f'omega: {self.omega!r} needs {n * sub} RK4 steps per mesh '
                                   f'period (limit {MAX_STEPS_PER_MESH}); use a larger W')
             fam = self.packed.kernel_args
-            maps, grid = rk4.build_step_maps(n, sub, self.phase0, self.omega, *fam)
-            self._tables = (n, sub, maps, grid, fam)
+            self._tables = (n, sub, *rk4.build_step_maps(n, *fam), fam)
         return self._tables
 
     def _check(self, x, status, acc, omega):
@@ -377,12 +376,12 @@ class GearSolver:
             return out, 0
         self._off_grid()
         if self.method == 'rk4':
-            n, sub, maps, grid, fam = self._rk4_tables()
+            n, sub, maps, grid, built, fam = self._rk4_tables()
             per = n // self.samples_per_mesh
             self.x[X_INDEX] *= per
             stride = per if store else 0
             try:
-                _, n_p, status = rk4.run_steps(self.x, n_samples * per, maps, grid, sub,
+                _, n_p, status = rk4.run_steps(self.x, n_samples * per, maps, grid, built, sub,
                                                self.omega, *fam, self.phase0, stride, out,
                                                poincare, acc, record)
             finally:
@@ -449,12 +448,12 @@ class GearSolver:
                               'variational equation uses the RK4 step maps)')
         self._off_grid()
         jac = np.eye(self.n)
-        n, sub, maps, grid, fam = self._rk4_tables()
+        n, sub, maps, grid, built, fam = self._rk4_tables()
         per = n // self.samples_per_mesh
         acc = self._new_stats()
         self.x[X_INDEX] *= per
         try:
-            status = run_jacobian(self.x, jac, int(n_mesh) * n, maps, grid, sub, self.omega,
+            status = run_jacobian(self.x, jac, int(n_mesh) * n, maps, grid, built, sub, self.omega,
                                   *fam, self.phase0, acc)
         finally:
             self.x[X_INDEX] = round(self.x[X_INDEX] / per)

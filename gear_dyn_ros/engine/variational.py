@@ -20,11 +20,11 @@ import numpy as np
 
 from .jit import kernel
 from .law import M_N, new_workspace, OK, X_BRANCH, X_INDEX, X_STATE, X_TAU
-from .rk4 import macro_step
+from .rk4 import macro_step, tabulate
 
 
 @kernel
-def run_jacobian(x, jac, n_steps, maps, grid, substeps, w, coef, meta, phase0, acc):
+def run_jacobian(x, jac, n_steps, maps, grid, built, substeps, w, coef, meta, phase0, acc):
     """
     Advance ``x`` (X_* columns) by ``n_steps`` macro steps and ``jac`` (n x n) with it.
 
@@ -48,6 +48,7 @@ def run_jacobian(x, jac, n_steps, maps, grid, substeps, w, coef, meta, phase0, a
     tau0 = x[X_TAU]
     status = OK
     done = 0
+    tabulate(maps, grid, built, branch, substeps, phase0, w, coef, meta)
     for step in range(n_steps):
         phase = phase0 + 2.0 * np.pi * k / n_grid
         branch_end, status = macro_step(y, nxt, cols, maps, grid, k, branch, dt, substeps,
@@ -57,6 +58,8 @@ def run_jacobian(x, jac, n_steps, maps, grid, substeps, w, coef, meta, phase0, a
         for i in range(n):
             for j in range(cols):
                 y[i, j] = nxt[i, j]
+        if branch_end != branch:
+            tabulate(maps, grid, built, branch_end, substeps, phase0, w, coef, meta)
         branch = branch_end
         k = 0 if k + 1 == n_grid else k + 1
         done = step + 1
