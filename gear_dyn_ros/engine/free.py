@@ -17,6 +17,16 @@ from .rk4 import crossing_step
 from .steps import rk4_block, rk4_cols2
 
 
+@kernel(refcount=False)
+def _start(base, rows, w, coef, meta, vals):
+    """Evaluate the step block at the held harmonics into V_START (at W = 0 into all)."""
+    eval_terms(0.0, HELD, base, base + rows, coef, meta, vals, V_START)
+    if w == 0.0:
+        for r in range(base, base + rows):
+            vals[V_MID, r] = vals[V_START, r]
+            vals[V_END, r] = vals[V_START, r]
+
+
 @kernel
 def run_free(x, phase, phase0, n_samples, n_steps, h, w, coef, meta, out, acc):
     """
@@ -58,21 +68,19 @@ def run_free(x, phase, phase0, n_samples, n_steps, h, w, coef, meta, out, acc):
                 vals[V_RCOS, j] = vals[V_RCOS, j - 1] * c1 - vals[V_RSIN, j - 1] * s1
                 vals[V_RSIN, j] = vals[V_RSIN, j - 1] * c1 + vals[V_RCOS, j - 1] * s1
         base = step_base(branch, n)
-        eval_terms(0.0, HELD, base, base + rows, coef, meta, vals, V_START)
+        # The start and end slots swap roles after each step (no copies); at W = 0 the
+        # coefficients are those of the sample's start in all three slots.
+        s0, s2 = V_START, V_END
+        _start(base, rows, w, coef, meta, vals)
         for j in range(n_steps):
-            base = step_base(branch, n)
             if w != 0.0:
                 eval_terms(0.0, TURN, base, base + rows - 2, coef, meta, vals, V_MID)
-                eval_terms(0.0, TURN, base, base + rows, coef, meta, vals, V_END)
-            else:
-                for r in range(base, base + rows):
-                    vals[V_MID, r] = vals[V_START, r]
-                    vals[V_END, r] = vals[V_START, r]
+                eval_terms(0.0, TURN, base, base + rows, coef, meta, vals, s2)
             if n == 2:
-                rk4_cols2(y, nxt, 0, 1, h, base, vals, V_START, V_MID, V_END)
+                rk4_cols2(y, nxt, 0, 1, h, base, vals, s0, V_MID, s2)
             else:
-                rk4_block(y, nxt, 1, h, base, vals, V_START, V_MID, V_END, blk)
-            u1 = -vals[V_END, base + rows - 2]
+                rk4_block(y, nxt, 1, h, base, vals, s0, V_MID, s2, blk)
+            u1 = -vals[s2, base + rows - 2]
             for r in range(n):
                 u1 += coef[g_row, r] * nxt[r, 0]
             branch_end = branch
@@ -80,9 +88,9 @@ def run_free(x, phase, phase0, n_samples, n_steps, h, w, coef, meta, out, acc):
                 if not np.isfinite(u1):
                     return phase, NONFINITE
                 branch_end = branch_of(u1, coef, meta)
-                u0 = indicator(vals, V_START, base, coef, meta, y, 0)
-                du0 = indicator_rate(vals, V_START, base, coef, meta, y, 0)
-                du1 = indicator_rate(vals, V_END, base, coef, meta, nxt, 0)
+                u0 = indicator(vals, s0, base, coef, meta, y, 0)
+                du0 = indicator_rate(vals, s0, base, coef, meta, y, 0)
+                du1 = indicator_rate(vals, s2, base, coef, meta, nxt, 0)
                 for r in range(n):
                     nxt[r, 0] = y[r, 0]
                 branch_end, status = crossing_step(nxt, 1, phase + w * h * j, h, branch,
@@ -91,11 +99,11 @@ def run_free(x, phase, phase0, n_samples, n_steps, h, w, coef, meta, out, acc):
                 if status != OK:
                     return phase, status
                 base = step_base(branch_end, n)
-                eval_terms(0.0, HELD, base, base + rows, coef, meta, vals, V_START)
+                s0, s2 = V_START, V_END
+                _start(base, rows, w, coef, meta, vals)
                 lo, lo_in, hi, hi_in = bounds(branch_end, coef, meta)
-            else:
-                for r in range(base, base + rows):
-                    vals[V_START, r] = vals[V_END, r]
+            elif w != 0.0:
+                s0, s2 = s2, s0
             for r in range(n):
                 y[r, 0] = nxt[r, 0]
             branch = branch_end
