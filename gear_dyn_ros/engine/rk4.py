@@ -24,9 +24,9 @@ from .events import locate, saltation
 from .jit import kernel
 from .law import (B_BEST, B_MACRO, B_REST, bounds, branch_of, eval_output, eval_terms, fold_sample,
                   FRESH, indicator, indicator_rate, inside, M_BRANCHES, M_FOLD, M_N, M_ROWS,
-                  new_workspace, NONFINITE, O_BRANCH, O_OUT, O_STATE, O_TAU, OK, S_GRAZING, S_MAX,
-                  S_MIN, S_SWITCHES, S_TIME, step_base, step_rows, V_END, V_HOLD, V_MID, V_START,
-                  X_BRANCH, X_INDEX, X_STATE, X_TAU)
+                  new_workspace, NONFINITE, O_BRANCH, O_OUT, O_STATE, O_TAU, OK, S_COUNT,
+                  S_GRAZING, S_MAX, S_MIN, S_SUM, S_SUMSQ, S_SWITCHES, S_TIME, step_base,
+                  step_rows, V_END, V_HOLD, V_MID, V_START, X_BRANCH, X_INDEX, X_STATE, X_TAU)
 from .steps import rk4_at, rk4_block, rk4_cols2
 
 MAX_SWITCHES_PER_STEP = 8
@@ -445,13 +445,26 @@ def glide2(y, nxt, cur, n_steps, maps, grid, dt, coef, meta, stride, out, poinca
             if record:
                 acc[S_TIME + branch] += dt
         if record:
+            # _extremum and fold_sample, written out (a call taking acc would count it).
             c0 = 1 + 9 * branch + 3 * G_FOLD
             c1 = 1 + 9 * branch_end + 3 * G_FOLD
-            _extremum(acc, y0 if fold == 0 else y1,
-                      grid[k, c0 + 2] + grid[k, c0] * y0 + grid[k, c0 + 1] * y1,
-                      z0 if fold == 0 else z1,
-                      grid[k_end, c1 + 2] + grid[k_end, c1] * z0 + grid[k_end, c1 + 1] * z1, dt)
-            fold_sample(acc, z0 if fold == 0 else z1)
+            v1 = z0 if fold == 0 else z1
+            v = hermite_extremum(
+                y0 if fold == 0 else y1,
+                dt * (grid[k, c0 + 2] + grid[k, c0] * y0 + grid[k, c0 + 1] * y1), v1,
+                dt * (grid[k_end, c1 + 2] + grid[k_end, c1] * z0 + grid[k_end, c1 + 1] * z1))
+            if not np.isnan(v):
+                if v < acc[S_MIN]:
+                    acc[S_MIN] = v
+                if v > acc[S_MAX]:
+                    acc[S_MAX] = v
+            if v1 < acc[S_MIN]:
+                acc[S_MIN] = v1
+            if v1 > acc[S_MAX]:
+                acc[S_MAX] = v1
+            acc[S_SUM] += v1
+            acc[S_SUMSQ] += v1 * v1
+            acc[S_COUNT] += 1.0
         y0 = z0
         y1 = z1
         if branch_end != branch:
