@@ -4,6 +4,8 @@ The engine's fast paths against their references: same numbers, and code at its 
 - The n = 2 hot loop (:func:`gear_dyn_ros.engine.rk4.glide2`, state in registers) gives
   bit for bit what the general loop (:func:`~gear_dyn_ros.engine.rk4.glide`) gives, through
   a run with crossings, samples, Poincare points and statistics.
+- Whole mesh periods in one affine step (:mod:`gear_dyn_ros.engine.leap`) give the
+  Poincare points of stepping to 1e-12 over sweeps of three models.
 - Its generated code, compiled as numba compiles any function (reference counting on),
   has no NRT call but the entry's and exit's: no array view, no allocation, no reference
   count in the hot loop (it runs with reference counting off, see
@@ -16,8 +18,9 @@ import numba
 import numpy as np
 import pytest
 
+from gear_dyn_ros.analysis.sweep import run_sweep
 from gear_dyn_ros.core.config import load_config
-from gear_dyn_ros.core.model import dimensionless_model
+from gear_dyn_ros.core.model import Dimensionless, dimensionless_model
 from gear_dyn_ros.engine import GearSolver, rk4
 from gear_dyn_ros.engine.law import new_stats, O_STATE, X_STATE
 
@@ -96,3 +99,42 @@ def test_the_hot_loop_has_no_reference_counting(nasa):
     run_args = (x, 4, maps, grid, built, sub, solver.omega, *fam, solver.phase0, 0,
                 np.empty((0, O_STATE + 2)), np.empty((0, 2)), new_stats(3), False, False)
     assert _refcounting(rk4.run_steps, run_args) > 0
+
+
+def _sweeps(model, omegas, leap, monkeypatch):
+    """Up and down sweeps with or without the leap; returns the results and leap count."""
+    monkeypatch.setattr(GearSolver, 'leap', leap)
+    taken = []
+    stepping = GearSolver._leap
+
+    def counted(self, n_mesh):
+        rest = stepping(self, n_mesh)
+        taken.append(rest == 0)
+        return rest
+    monkeypatch.setattr(GearSolver, '_leap', counted)
+    settings = {'transient': 300, 'record': 20}
+    res = [run_sweep(model, omegas if d == 'up' else omegas[::-1], d, settings)
+           for d in ('up', 'down')]
+    monkeypatch.undo()
+    return res, sum(taken)
+
+
+@pytest.mark.parametrize('case', ['nasa', 'literature', 'backside'])
+def test_leaping_whole_periods_equals_stepping(case, nasa, monkeypatch):
+    """Issue 11 item 2: the affine multi-period step against the stepping road, to 1e-12."""
+    if case == 'nasa':
+        model = nasa
+    elif case == 'literature':
+        model = dimensionless_model(load_config('literature_example'))[0]
+    else:  # backside contact all the way: negative load, its own stiffness series
+        model = Dimensionless(damping_ratio=0.05, load=-0.2, back_mean=1.2,
+                              back_cos=(0.1, 0.02), stiffness_cos=(0.2,))
+    omegas = np.linspace(0.35, 2.9, 9)
+    stepped, none = _sweeps(model, omegas, False, monkeypatch)
+    leapt, taken = _sweeps(model, omegas, True, monkeypatch)
+    assert none == 0 and taken >= 4
+    for a, b in zip(stepped, leapt):
+        assert a.status == b.status == 'complete'
+        assert np.max(np.abs(a.poincare - b.poincare)) <= 1e-12
+    if case == 'backside':
+        assert np.all(stepped[0].stats['frac_backside'] == 1.0)

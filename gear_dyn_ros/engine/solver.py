@@ -31,7 +31,7 @@ import math
 
 import numpy as np
 
-from . import dopri, rk4
+from . import dopri, leap, rk4
 from .dopri import MAX_DOPRI_STEPS
 from .events import MAX_LOCATE_ITERATIONS
 from .free import run_free
@@ -205,6 +205,7 @@ class GearSolver:
         self.model = model
         self.omega = None
         self._tables = None
+        self._orbits = {}
         self._packs = {}
         self._h = None
         self._free_phase = None
@@ -338,6 +339,7 @@ class GearSolver:
                                   f'period (limit {MAX_STEPS_PER_MESH}); use a larger W')
             fam = self.packed.kernel_args
             self._tables = (n, sub, *rk4.build_step_maps(n, *fam), fam)
+            self._orbits = {}
         return self._tables
 
     def _check(self, x, status, acc, omega):
@@ -408,9 +410,45 @@ class GearSolver:
         return Samples.from_block(out, self.omega, self.labels)
 
     def skip(self, n_mesh):
-        """Advance ``n_mesh`` mesh periods without storing anything (transients)."""
-        self._run(int(n_mesh) * self.samples_per_mesh, False, np.empty((0, self.n)),
+        """
+        Advance ``n_mesh`` mesh periods without storing anything (transients).
+
+        With :attr:`leap` (RK4, from the Poincare phase) the periods are taken in one
+        affine step (:mod:`gear_dyn_ros.engine.leap`) as soon as it is proven that stepping
+        them would not leave the branch; the result equals stepping to rounding.
+        """
+        n_mesh = int(n_mesh)
+        if self.leap and self.method == 'rk4' and n_mesh > 1:
+            n_mesh = self._leap(n_mesh)
+        self._run(n_mesh * self.samples_per_mesh, False, np.empty((0, self.n)),
                   self._new_stats(), False)
+
+    #: Whether :meth:`skip` may take whole periods in one affine step (False: the stepping
+    #: road, the reference the leap is tested against).
+    leap = True
+
+    def _leap(self, n_mesh):
+        """Leap over as much of ``n_mesh`` periods as proven safe; return the rest to step."""
+        if self._free_phase is not None or self.phase_index != 0:
+            return n_mesh
+        chunk = 8
+        while n_mesh > 1:
+            n, sub, maps, grid, built, fam = self._rk4_tables()
+            branch = int(self.x[X_BRANCH])
+            orbit = self._orbits.get(branch)
+            if orbit is None:
+                orbit = self._orbits[branch] = leap.period_orbit(
+                    maps, grid, built, branch, sub, self.phase0, self.omega, *fam)
+            if leap.leap(self.x, n_mesh, orbit, self.n, n, self.omega):
+                self._check(self.x, OK, self._new_stats(), self.omega)
+                return 0
+            # Not close enough to the orbit (yet): step, then try again.
+            done = min(chunk, n_mesh)
+            self._run(done * self.samples_per_mesh, False, np.empty((0, self.n)),
+                      self._new_stats(), False)
+            n_mesh -= done
+            chunk *= 2
+        return n_mesh
 
     def record(self, n_mesh, samples=False):
         """
