@@ -10,7 +10,12 @@ Run: ``.venv/bin/python benchmark/bench_engine.py`` (after ``scripts/run.sh test
 2. A full sweep of 300 frequencies up and 300 down, 1200 mesh periods each, in parallel:
    wall time; and the largest Poincare-point difference to the same sweep at 8x the
    resolution, over the frequencies where both give a periodic response (on chaotic
-   responses trajectories diverge by nature and no pointwise accuracy exists).
+   responses trajectories diverge by nature and no pointwise accuracy exists); the same
+   sweep in one process with and without the multi-period leap
+   (:mod:`gear_dyn_ros.engine.leap`), and the Poincare difference between the two.
+3. The kernel's in-branch step (the tabulated hot loop, ns per macro step, at a W without
+   contact loss, stepping road) against the bare-chain bound: a numba loop doing the same
+   dependent 2x2 affine updates from the same maps, in the same run.
 """
 
 import argparse
@@ -18,9 +23,10 @@ import os
 import platform
 import time
 
+from numba import njit
 import numpy as np
 
-from gear_dyn_ros.analysis.sweep import sweep
+from gear_dyn_ros.analysis.sweep import run_sweep, sweep
 from gear_dyn_ros.core.config import load_config
 from gear_dyn_ros.core.model import dimensionless_model
 from gear_dyn_ros.core.params import SOLVER
@@ -89,12 +95,69 @@ def full_sweep(model, n_omega, workers):
             'per_direction_s': {d: r.elapsed_s for d, r in res.items()}}
 
 
+def sweep_compute(model, n_omega):
+    """Seconds of one process for the sweep up and down, leap on and off; max difference."""
+    omegas = np.linspace(0.2, 3.2, n_omega)
+    settings = {'transient': 1000, 'record': 200}
+    out = {}
+    for flag in (True, False):
+        GearSolver.leap = flag
+        run_sweep(model, omegas[:2], 'up', {'transient': 2, 'record': 1})  # warm
+        t0 = time.process_time()
+        res = [run_sweep(model, omegas if d == 'up' else omegas[::-1], d, settings)
+               for d in ('up', 'down')]
+        out[flag] = (time.process_time() - t0, res)
+    GearSolver.leap = True
+    diff = max(float(np.max(np.abs(a.poincare - b.poincare)))
+               for a, b in zip(out[True][1], out[False][1]))
+    return out[True][0], out[False][0], diff
+
+
+@njit(cache=False)
+def _bare_chain(maps, y0, y1, n):
+    """Take n dependent 2x2 affine updates y -> M_k y + q_k, k cycling the grid (the bound)."""
+    n_grid = maps.shape[0]
+    k = 0
+    for _ in range(n):
+        z0 = maps[k, 0, 0] * y0 + maps[k, 0, 1] * y1 + maps[k, 0, 2]
+        z1 = maps[k, 1, 0] * y0 + maps[k, 1, 1] * y1 + maps[k, 1, 2]
+        y0 = z0
+        y1 = z1
+        k += 1
+        if k == n_grid:
+            k = 0
+    return y0, y1
+
+
+def in_branch_step(model, omega, n_mesh=4000):
+    """Return ns per macro step of the stepping road and of the bare chain (best of 5)."""
+    solver = GearSolver(model, omega)
+    solver.leap = False
+    solver.skip(200)
+    n, _, maps, _, _, _ = solver._rk4_tables()
+    branch = int(solver.x[2])
+    table = np.ascontiguousarray(maps[branch])
+    y0, y1 = solver.y
+    _bare_chain(table, y0, y1, 10)
+    ours, bare = [], []
+    for _ in range(5):
+        t0 = time.perf_counter()
+        solver.skip(n_mesh)
+        ours.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        _bare_chain(table, y0, y1, n_mesh * n)
+        bare.append(time.perf_counter() - t0)
+    steps = n_mesh * n
+    return min(ours) / steps * 1e9, min(bare) / steps * 1e9
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     parser.add_argument('--compare-periods', type=int, default=40)
     parser.add_argument('--omegas', type=float, nargs='+', default=[0.5, 1.0, 2.0])
     parser.add_argument('--sweep-points', type=int, default=300)
     parser.add_argument('--workers', type=int, default=2)
+    parser.add_argument('--branch-omegas', type=float, nargs='+', default=[0.5, 1.3])
     args = parser.parse_args()
     model, _ = dimensionless_model(load_config('nasa_12_36'))
     print(f'machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, '
@@ -115,6 +178,14 @@ def main():
           f"{s['per_direction_s']['down']:.2f} s)")
     print(f"   max Poincare difference to the 8x finer sweep: {s['max_poincare_diff']:.1e} "
           f"over {s['periodic_points']} of {s['of']} periodic frequency points")
+    leapt, stepped, diff = sweep_compute(model, args.sweep_points)
+    print(f'   compute in one process (CPU, up + down): {leapt:.2f} s with the multi-period '
+          f'leap, {stepped:.2f} s stepping; max Poincare difference {diff:.1e}')
+    print('3. in-branch step (stepping road) against the bare-chain bound, same run')
+    for w in args.branch_omegas:
+        ours_ns, bare_ns = in_branch_step(model, w)
+        print(f'   W = {w}: {ours_ns:.2f} ns per macro step, bare chain {bare_ns:.2f} ns, '
+              f'ratio {ours_ns / bare_ns:.2f}')
 
 
 if __name__ == '__main__':

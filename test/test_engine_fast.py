@@ -44,12 +44,13 @@ def _run(solver, n_mesh, general):
     return res, x, out, poincare, acc
 
 
-@pytest.mark.parametrize('omega', [0.5, 1.0])
+@pytest.mark.parametrize('omega', [0.5, 1.0, 2.0])
 def test_the_n2_loop_equals_the_general_loop_bit_for_bit(nasa, omega):
     solver = GearSolver(nasa, omega)
-    solver.skip(100)
-    fast = _run(solver, 40, False)
-    ref = _run(solver, 40, True)
+    solver.leap = False
+    solver.skip(150)
+    fast = _run(solver, 60, False)
+    ref = _run(solver, 60, True)
     assert fast[0] == ref[0] and fast[0][2] == 0
     for a, b in zip(fast[1:], ref[1:]):
         assert np.array_equal(a, b)

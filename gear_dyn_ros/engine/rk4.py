@@ -419,28 +419,37 @@ def glide2(y, nxt, cur, n_steps, maps, grid, dt, coef, meta, stride, out, poinca
     lo, lo_in, hi, hi_in = bounds(branch, coef, meta)
     col = 1 + 9 * branch + 3 * G_RATE
     crossing = False
+    k_m0 = -1     # the grid row m0 holds the slope of (none yet)
+    m0 = 0.0
     while step < n_steps:
         k_end = k + 1
         if pending >= 0:
+            k_m0 = -1
             z0 = nxt[0, 0]
             z1 = nxt[1, 0]
             branch_end = pending
             pending = -1
         else:
-            u0 = -grid[k, 0]
             u1 = -grid[k_end, 0]
             z0 = maps[branch, k, 0, 0] * y0 + maps[branch, k, 0, 1] * y1 + maps[branch, k, 0, 2]
-            u0 += g0 * y0
             u1 += g0 * z0
             z1 = maps[branch, k, 1, 0] * y0 + maps[branch, k, 1, 1] * y1 + maps[branch, k, 1, 2]
-            u0 += g1 * y1
             u1 += g1 * z1
-            m0 = dt * (grid[k, col + 2] + grid[k, col] * y0 + grid[k, col + 1] * y1)
+            # The slope at the start is the last step's slope at its end (the same
+            # expression on the same grid row), unless the grid wrapped or the branch
+            # changed; u at the start is only needed for the (rare) graze test.
+            if k != k_m0:
+                m0 = dt * (grid[k, col + 2] + grid[k, col] * y0 + grid[k, col + 1] * y1)
             m1 = dt * (grid[k_end, col + 2] + grid[k_end, col] * z0 + grid[k_end, col + 1] * z1)
-            if not inside(u1, lo, lo_in, hi, hi_in) or (
-                    m0 * m1 < 0.0 and grazes(u0, m0, u1, m1, lo, lo_in, hi, hi_in)):
+            if not inside(u1, lo, lo_in, hi, hi_in):
                 crossing = True
                 break
+            if m0 * m1 < 0.0 and grazes(-grid[k, 0] + g0 * y0 + g1 * y1, m0, u1, m1, lo,
+                                        lo_in, hi, hi_in):
+                crossing = True
+                break
+            m0 = m1
+            k_m0 = k_end
             branch_end = branch
             if record:
                 acc[S_TIME + branch] += dt
@@ -471,6 +480,7 @@ def glide2(y, nxt, cur, n_steps, maps, grid, dt, coef, meta, stride, out, poinca
             branch = branch_end
             lo, lo_in, hi, hi_in = bounds(branch, coef, meta)
             col = 1 + 9 * branch + 3 * G_RATE
+            k_m0 = -1
         step += 1
         k = 0 if k_end == n_grid else k_end
         if stride > 0 and k % stride == 0:
