@@ -81,17 +81,25 @@ def _gain(phi, vec, n):
     return np.sqrt(total)
 
 
-@kernel
-def _matmul(a, b):
-    """Return a @ b for square matrices (no BLAS: n is small)."""
+@kernel(refcount=False)
+def _matmul(a, b, out):
+    """Write a @ b into ``out`` (square matrices, n small; no BLAS, no allocation)."""
     n = a.shape[0]
-    out = np.zeros((n, n))
     for i in range(n):
-        for m in range(n):
-            f = a[i, m]
-            for j in range(n):
-                out[i, j] += f * b[m, j]
-    return out
+        for j in range(n):
+            acc = 0.0
+            for m in range(n):
+                acc += a[i, m] * b[m, j]
+            out[i, j] = acc
+
+
+@kernel(refcount=False)
+def _copy(src, dst):
+    """Copy the n x n matrix ``src`` into ``dst``."""
+    n = src.shape[0]
+    for i in range(n):
+        for j in range(n):
+            dst[i, j] = src[i, j]
 
 
 @kernel
@@ -106,37 +114,49 @@ def period_orbit(maps, grid, built, branch, substeps, phase0, w, coef, meta):
     n = meta[M_N]
     n_grid = maps.shape[1]
     dt = 2.0 * np.pi / (n_grid * w)
-    g = coef[meta[M_ROWS], :n]
+    g_row = meta[M_ROWS]
     col = grid_col(branch, G_RATE, n)
     res = np.zeros(n * n + 2 * n + 1)
-    phi = np.eye(n)
-    nxt = np.empty((n, n))
-    off = np.zeros(n)
-    tmp = np.empty(n)
-    ga = np.empty(n_grid + 1)
-    ra = np.empty(n_grid + 1)
+    work = np.zeros((4, n, n))      # Phi, a product, a power, the elimination
+    vec = np.zeros((4, n))          # the offset, a product, x*, an orbit state
+    gains = np.zeros((2, n_grid + 1))
+    for i in range(n):
+        work[0, i, i] = 1.0
     for k in range(n_grid + 1):
-        ga[k] = _gain(phi, g, n)
-        ra[k] = dt * _gain(phi, grid[k, col:col + n], n)
+        # |g^T Phi_k| and dt |r_k^T Phi_k|.
+        sg = 0.0
+        sr = 0.0
+        for j in range(n):
+            ag = 0.0
+            ar = 0.0
+            for i in range(n):
+                ag += coef[g_row, i] * work[0, i, j]
+                ar += grid[k, col + i] * work[0, i, j]
+            sg += ag * ag
+            sr += ar * ar
+        gains[0, k] = np.sqrt(sg)
+        gains[1, k] = dt * np.sqrt(sr)
         if k == n_grid:
             break
         for i in range(n):
             acc = maps[branch, k, i, n]
             for j in range(n):
-                acc += maps[branch, k, i, j] * off[j]
-            tmp[i] = acc
+                acc += maps[branch, k, i, j] * vec[0, j]
+            vec[1, i] = acc
             for j in range(n):
                 s = 0.0
                 for m in range(n):
-                    s += maps[branch, k, i, m] * phi[m, j]
-                nxt[i, j] = s
-        off[:] = tmp
-        phi[:, :] = nxt
+                    s += maps[branch, k, i, m] * work[0, m, j]
+                work[1, i, j] = s
+        for i in range(n):
+            vec[0, i] = vec[1, i]
+        _copy(work[1], work[0])
     # x* = (I - M)^-1 c by Gaussian elimination with partial pivoting.
-    a = -phi.copy()
+    a = work[3]
     for i in range(n):
-        a[i, i] += 1.0
-    xs = off.copy()
+        for j in range(n):
+            a[i, j] = (1.0 if i == j else 0.0) - work[0, i, j]
+        vec[2, i] = vec[0, i]
     for p in range(n):
         piv = p
         for i in range(p + 1, n):
@@ -146,62 +166,67 @@ def period_orbit(maps, grid, built, branch, substeps, phase0, w, coef, meta):
             return res
         for j in range(n):
             a[p, j], a[piv, j] = a[piv, j], a[p, j]
-        xs[p], xs[piv] = xs[piv], xs[p]
+        vec[2, p], vec[2, piv] = vec[2, piv], vec[2, p]
         for i in range(p + 1, n):
             f = a[i, p] / a[p, p]
             for j in range(p, n):
                 a[i, j] -= f * a[p, j]
-            xs[i] -= f * xs[p]
+            vec[2, i] -= f * vec[2, p]
     for p in range(n - 1, -1, -1):
-        acc = xs[p]
+        acc = vec[2, p]
         for j in range(p + 1, n):
-            acc -= a[p, j] * xs[j]
-        xs[p] = acc / a[p, p]
+            acc -= a[p, j] * vec[2, j]
+        vec[2, p] = acc / a[p, p]
     for i in range(n):
         for j in range(n):
-            res[i * n + j] = phi[i, j]
-        res[n * n + i] = off[i]
-        res[n * n + n + i] = xs[i]
-    # G: the largest norm of M^p before the first power below 1.
+            res[i * n + j] = work[0, i, j]
+        res[n * n + i] = vec[0, i]
+        res[n * n + n + i] = vec[2, i]
+    # G: the largest norm of M^p before the first power below 1 (Frobenius >= 2-norm).
     big = 1.0
-    power = phi.copy()
+    _copy(work[0], work[2])
     found = False
     for _ in range(MAX_POWER):
-        fro = np.sqrt(np.sum(power * power))
+        fro = 0.0
+        for i in range(n):
+            for j in range(n):
+                fro += work[2, i, j] * work[2, i, j]
+        fro = np.sqrt(fro)
         if fro < 1.0:
             found = True
             break
         big = max(big, fro)
-        power = _matmul(power, phi)
+        _matmul(work[2], work[0], work[1])
+        _copy(work[1], work[2])
     if not found:
         return res
     # The orbit's Hermite margins against the gains, step by step.
     lo, _, hi, _ = bounds(branch, coef, meta)
-    x = xs.copy()
+    for i in range(n):
+        vec[3, i] = vec[2, i]
     radius = np.inf
     for k in range(n_grid):
-        x1 = np.empty(n)
-        for i in range(n):
-            acc = maps[branch, k, i, 0] * x[0]
-            for j in range(1, n):
-                acc += maps[branch, k, i, j] * x[j]
-            x1[i] = acc + maps[branch, k, i, n]
         u0 = -grid[k, 0]
         u1 = -grid[k + 1, 0]
         m0 = grid[k, col + n]
         m1 = grid[k + 1, col + n]
         for i in range(n):
-            u0 += g[i] * x[i]
-            u1 += g[i] * x1[i]
-            m0 += grid[k, col + i] * x[i]
-            m1 += grid[k + 1, col + i] * x1[i]
+            acc = maps[branch, k, i, 0] * vec[3, 0]
+            for j in range(1, n):
+                acc += maps[branch, k, i, j] * vec[3, j]
+            vec[1, i] = acc + maps[branch, k, i, n]
+        for i in range(n):
+            u0 += coef[g_row, i] * vec[3, i]
+            u1 += coef[g_row, i] * vec[1, i]
+            m0 += grid[k, col + i] * vec[3, i]
+            m1 += grid[k + 1, col + i] * vec[1, i]
+            vec[3, i] = vec[1, i]
         margin = _hermite_margin(u0, dt * m0, u1, dt * m1, lo, hi) - SAFETY
         if not margin > 0.0:
             return res
-        gain = ga[k] + ga[k + 1] + 4.0 / 27.0 * (ra[k] + ra[k + 1])
+        gain = gains[0, k] + gains[0, k + 1] + 4.0 / 27.0 * (gains[1, k] + gains[1, k + 1])
         if gain > 0.0:
             radius = min(radius, margin / gain)
-        x = x1
     res[-1] = radius / big
     return res
 
@@ -218,27 +243,35 @@ def leap(x, n_periods, orbit, n, n_grid, w):
     if x[X_INDEX] != 0 or not orbit[-1] > 0.0:
         return False
     base = n * n + n
-    dev = np.empty(n)
     norm = 0.0
     for i in range(n):
-        dev[i] = x[X_STATE + i] - orbit[base + i]
-        norm += dev[i] * dev[i]
+        d = x[X_STATE + i] - orbit[base + i]
+        norm += d * d
     if not np.sqrt(norm) <= 0.5 * orbit[-1]:
         return False
-    m = orbit[:n * n].copy().reshape((n, n))
-    result = np.eye(n)
+    # M^N by repeated squaring: work[0] the square, work[1] the result, work[2] scratch.
+    work = np.zeros((3, n, n))
+    for i in range(n):
+        work[1, i, i] = 1.0
+        for j in range(n):
+            work[0, i, j] = orbit[i * n + j]
     p = n_periods
     while p > 0:
         if p & 1:
-            result = _matmul(result, m)
+            _matmul(work[1], work[0], work[2])
+            _copy(work[2], work[1])
         p >>= 1
         if p:
-            m = _matmul(m, m)
+            _matmul(work[0], work[0], work[2])
+            _copy(work[2], work[0])
     dt = 2.0 * np.pi / (n_grid * w)
+    dev = np.empty(n)
+    for i in range(n):
+        dev[i] = x[X_STATE + i] - orbit[base + i]
     for i in range(n):
         acc = orbit[base + i]
         for j in range(n):
-            acc += result[i, j] * dev[j]
+            acc += work[1, i, j] * dev[j]
         x[X_STATE + i] = acc
     x[X_TAU] = x[X_TAU] + (n_periods * n_grid) * dt
     return True
