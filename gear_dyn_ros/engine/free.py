@@ -17,16 +17,6 @@ from .rk4 import crossing_step
 from .steps import rk4_block, rk4_cols2
 
 
-@kernel(refcount=False)
-def _start(base, rows, w, coef, meta, vals):
-    """Evaluate the step block at the held harmonics into V_START (at W = 0 into all)."""
-    eval_terms(0.0, HELD, base, base + rows, coef, meta, vals, V_START)
-    if w == 0.0:
-        for r in range(base, base + rows):
-            vals[V_MID, r] = vals[V_START, r]
-            vals[V_END, r] = vals[V_START, r]
-
-
 @kernel
 def run_free(x, phase, phase0, n_samples, n_steps, h, w, coef, meta, out, acc):
     """
@@ -71,8 +61,15 @@ def run_free(x, phase, phase0, n_samples, n_steps, h, w, coef, meta, out, acc):
         # The start and end slots swap roles after each step (no copies); at W = 0 the
         # coefficients are those of the sample's start in all three slots.
         s0, s2 = V_START, V_END
-        _start(base, rows, w, coef, meta, vals)
+        restart = True
         for j in range(n_steps):
+            if restart:
+                eval_terms(0.0, HELD, base, base + rows, coef, meta, vals, V_START)
+                if w == 0.0:
+                    for r in range(base, base + rows):
+                        vals[V_MID, r] = vals[V_START, r]
+                        vals[V_END, r] = vals[V_START, r]
+                restart = False
             if w != 0.0:
                 eval_terms(0.0, TURN, base, base + rows - 2, coef, meta, vals, V_MID)
                 eval_terms(0.0, TURN, base, base + rows, coef, meta, vals, s2)
@@ -100,7 +97,7 @@ def run_free(x, phase, phase0, n_samples, n_steps, h, w, coef, meta, out, acc):
                     return phase, status
                 base = step_base(branch_end, n)
                 s0, s2 = V_START, V_END
-                _start(base, rows, w, coef, meta, vals)
+                restart = True
                 lo, lo_in, hi, hi_in = bounds(branch_end, coef, meta)
             elif w != 0.0:
                 s0, s2 = s2, s0

@@ -30,7 +30,7 @@ import numpy as np
 
 from .jit import kernel
 from .law import bounds, M_N, M_ROWS, X_INDEX, X_STATE, X_TAU
-from .rk4 import G_RATE, grid_col, tabulate
+from .rk4 import G_RATE, grid_col
 
 #: Absolute margin in u kept free of any bound (covers rounding in stepping's checks).
 SAFETY = 1e-9
@@ -103,14 +103,15 @@ def _copy(src, dst):
 
 
 @kernel
-def period_orbit(maps, grid, built, branch, substeps, phase0, w, coef, meta):
+def period_orbit(maps, grid, branch, w, coef, meta):
     """
     Return ``branch``'s one-period map, periodic orbit and leap radius (module doc).
 
-    A 1-D array: M (n x n, row-major), c (n), x* (n), then R (0 where no leap is proven
-    safe: an unstable or marginal branch, or an orbit that leaves the branch).
+    The branch must be tabulated (:func:`gear_dyn_ros.engine.rk4.tabulate`; not called
+    from here: linking it would double this kernel's compile time).  A 1-D array: M
+    (n x n, row-major), c (n), x* (n), then R (0 where no leap is proven safe: an unstable
+    or marginal branch, or an orbit that leaves the branch).
     """
-    tabulate(maps, grid, built, branch, substeps, phase0, w, coef, meta)
     n = meta[M_N]
     n_grid = maps.shape[1]
     dt = 2.0 * np.pi / (n_grid * w)
@@ -249,21 +250,30 @@ def leap(x, n_periods, orbit, n, n_grid, w):
         norm += d * d
     if not np.sqrt(norm) <= 0.5 * orbit[-1]:
         return False
-    # M^N by repeated squaring: work[0] the square, work[1] the result, work[2] scratch.
-    work = np.zeros((3, n, n))
+    # M^N by repeated squaring: sq the square, res the result, tmp scratch.
+    sq = np.empty((n, n))
+    res = np.zeros((n, n))
+    tmp = np.empty((n, n))
     for i in range(n):
-        work[1, i, i] = 1.0
+        res[i, i] = 1.0
         for j in range(n):
-            work[0, i, j] = orbit[i * n + j]
+            sq[i, j] = orbit[i * n + j]
     p = n_periods
     while p > 0:
-        if p & 1:
-            _matmul(work[1], work[0], work[2])
-            _copy(work[2], work[1])
+        for which in range(2):
+            if which == 0 and not p & 1 or which == 1 and p == 1:
+                continue
+            left = res if which == 0 else sq
+            for i in range(n):
+                for j in range(n):
+                    acc = 0.0
+                    for m in range(n):
+                        acc += left[i, m] * sq[m, j]
+                    tmp[i, j] = acc
+            for i in range(n):
+                for j in range(n):
+                    left[i, j] = tmp[i, j]
         p >>= 1
-        if p:
-            _matmul(work[0], work[0], work[2])
-            _copy(work[2], work[0])
     dt = 2.0 * np.pi / (n_grid * w)
     dev = np.empty(n)
     for i in range(n):
@@ -271,7 +281,7 @@ def leap(x, n_periods, orbit, n, n_grid, w):
     for i in range(n):
         acc = orbit[base + i]
         for j in range(n):
-            acc += work[1, i, j] * dev[j]
+            acc += res[i, j] * dev[j]
         x[X_STATE + i] = acc
     x[X_TAU] = x[X_TAU] + (n_periods * n_grid) * dt
     return True

@@ -437,8 +437,9 @@ class GearSolver:
             branch = int(self.x[X_BRANCH])
             orbit = self._orbits.get(branch)
             if orbit is None:
-                orbit = self._orbits[branch] = leap.period_orbit(
-                    maps, grid, built, branch, sub, self.phase0, self.omega, *fam)
+                rk4.tabulate(maps, grid, built, branch, sub, self.phase0, self.omega, *fam)
+                orbit = self._orbits[branch] = leap.period_orbit(maps, grid, branch,
+                                                                 self.omega, *fam)
             if leap.leap(self.x, n_mesh, orbit, self.n, n, self.omega):
                 self._check(self.x, OK, self._new_stats(), self.omega)
                 return 0
