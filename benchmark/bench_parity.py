@@ -12,7 +12,11 @@ ours / before (below 1: ours is faster).  ``--compile`` adds a cold compile (an 
 
 Cases (NASA preset, forward flank, 32 samples per mesh period):
 
-- ``skip2000 W``: ``skip(2000)`` with the tables built (transient stepping);
+- ``skip2000 W``: ``skip(2000)`` with the tables built (transient stepping; ours with
+  ``leap = False``, the stepping road);
+- ``leap2000 W`` (ours only): the same with the multi-period leap (``GearSolver.leap``,
+  :mod:`gear_dyn_ros.engine.leap`), which takes the periods at once where it is proven
+  safe (not at a W whose response switches branches);
 - ``tick W``: ``set_omega`` to a new W and ``step(n_mesh=30)`` (a ramping node's tick:
   table building plus 30 periods), per tick;
 - ``tables W``: ``set_omega`` to a new W and one sample (building the RK4 tables: all
@@ -67,8 +71,13 @@ def _cases(repeat):
     res = {}
     for w in OMEGAS:
         g = GearSolver(model, w)
+        g.leap = False  # the stepping road (the old engine has no leap)
         g.skip(10)
         res[f'skip2000 {w}'] = _best(lambda g=g: g.skip(2000), repeat)
+        if hasattr(GearSolver, 'leap'):
+            fast = GearSolver(model, w)
+            fast.skip(10)
+            res[f'leap2000 {w}'] = _best(lambda g=fast: g.skip(2000), repeat)
         ticks = iter(range(1, 10 ** 6))
 
         def tick(g=g, w=w, ticks=ticks):
@@ -102,6 +111,7 @@ def _compile():
     from gear_dyn_ros.engine import GearSolver
     g = GearSolver(_model(), 1.0)
     g.step(n_mesh=2)
+    g.skip(20)
     g.record(2)
     g.step_direct(4)
     g.step_free(2, 0.5, 0.0)
