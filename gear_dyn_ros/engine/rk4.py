@@ -421,6 +421,8 @@ def glide2(y, nxt, cur, n_steps, maps, grid, dt, coef, meta, stride, out, poinca
     crossing = False
     k_m0 = -1     # the grid row m0 holds the slope of (none yet)
     m0 = 0.0
+    # Steps to the next sample (k % stride == 0; the grid is a whole number of strides).
+    to_sample = stride - k % stride if stride > 0 else -1
     while step < n_steps:
         k_end = k + 1
         if pending >= 0:
@@ -483,7 +485,9 @@ def glide2(y, nxt, cur, n_steps, maps, grid, dt, coef, meta, stride, out, poinca
             k_m0 = -1
         step += 1
         k = 0 if k_end == n_grid else k_end
-        if stride > 0 and k % stride == 0:
+        to_sample -= 1
+        if to_sample == 0:
+            to_sample = stride
             oc = 1 + 9 * branch + 3 * G_OUT
             out[n_out, O_TAU] = tau0 + step * dt
             out[n_out, O_BRANCH] = branch
