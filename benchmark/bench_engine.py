@@ -42,6 +42,7 @@ def ours(model, omega, n_compare, n_timing, ref, steps):
     err = np.max(np.abs(GearSolver(model, omega, steps_per_natural_period=steps)
                         .record(n_compare)[0] - ref))
     timed = GearSolver(model, omega, steps_per_natural_period=steps)
+    timed.leap = False  # the cost of stepping a period (the leap is timed in the sweep)
     t0 = time.perf_counter()
     timed.skip(n_timing - 200)
     timed.record(200)
@@ -96,7 +97,13 @@ def full_sweep(model, n_omega, workers):
 
 
 def sweep_compute(model, n_omega):
-    """Seconds of one process for the sweep up and down, leap on and off; max difference."""
+    """
+    Seconds of one process for the sweep up and down, leap on and off.
+
+    Also the largest Poincare difference between the two over the frequencies where both
+    are periodic with the same period (a chaotic response amplifies rounding, and the
+    continuation carries it to the next frequencies).
+    """
     omegas = np.linspace(0.2, 3.2, n_omega)
     settings = {'transient': 1000, 'record': 200}
     out = {}
@@ -108,9 +115,13 @@ def sweep_compute(model, n_omega):
                for d in ('up', 'down')]
         out[flag] = (time.process_time() - t0, res)
     GearSolver.leap = True
-    diff = max(float(np.max(np.abs(a.poincare - b.poincare)))
-               for a, b in zip(out[True][1], out[False][1]))
-    return out[True][0], out[False][0], diff
+    diff, n_periodic = 0.0, 0
+    for a, b in zip(out[True][1], out[False][1]):
+        periodic = (a.stats['period'] > 0) & (a.stats['period'] == b.stats['period'])
+        n_periodic += int(periodic.sum())
+        if periodic.any():
+            diff = max(diff, float(np.max(np.abs(a.poincare[periodic] - b.poincare[periodic]))))
+    return out[True][0], out[False][0], diff, n_periodic
 
 
 @njit(cache=False)
@@ -178,9 +189,10 @@ def main():
           f"{s['per_direction_s']['down']:.2f} s)")
     print(f"   max Poincare difference to the 8x finer sweep: {s['max_poincare_diff']:.1e} "
           f"over {s['periodic_points']} of {s['of']} periodic frequency points")
-    leapt, stepped, diff = sweep_compute(model, args.sweep_points)
+    leapt, stepped, diff, n_periodic = sweep_compute(model, args.sweep_points)
     print(f'   compute in one process (CPU, up + down): {leapt:.2f} s with the multi-period '
-          f'leap, {stepped:.2f} s stepping; max Poincare difference {diff:.1e}')
+          f'leap, {stepped:.2f} s stepping; max Poincare difference between the two '
+          f'{diff:.1e} over {n_periodic} periodic frequency points')
     print('3. in-branch step (stepping road) against the bare-chain bound, same run')
     for w in args.branch_omegas:
         ours_ns, bare_ns = in_branch_step(model, w)
