@@ -443,7 +443,8 @@ def glide2(y, nxt, cur, n_steps, maps, grid, dt, coef, meta, stride, out, poinca
             if k != k_m0:
                 m0 = dt * (grid[k, col + 2] + grid[k, col] * y0 + grid[k, col + 1] * y1)
             m1 = dt * (grid[k_end, col + 2] + grid[k_end, col] * z0 + grid[k_end, col + 1] * z1)
-            if not inside(u1, lo, lo_in, hi, hi_in):
+            # Strictly inside needs two compares; the tie rules only on a threshold.
+            if not lo < u1 < hi and not inside(u1, lo, lo_in, hi, hi_in):
                 crossing = True
                 break
             if m0 * m1 < 0.0 and grazes(-grid[k, 0] + g0 * y0 + g1 * y1, m0, u1, m1, lo,
