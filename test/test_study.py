@@ -402,14 +402,18 @@ def test_regime_verdicts_compare_the_recorded_period_with_the_papers(monkeypatch
 
 @pytest.fixture(scope='module')
 def paper_study_root(tmp_path_factory):
-    """Run ``gear-dyn study paper`` once on a coarse grid; return its output folder."""
+    """
+    Run ``gear-dyn study paper`` once at its defaults; return its output folder.
+
+    The defaults, not a coarse grid: the README quotes this run's verdicts
+    (:func:`test_the_readme_quotes_the_studys_verdicts`), so they cannot go stale.
+    """
     out = tmp_path_factory.mktemp('study') / 'study'
     env = dict(os.environ)
     env['PYTHONPATH'] = str(ROOT) + os.pathsep + env.get('PYTHONPATH', '')
     r = subprocess.run([sys.executable, '-m', 'gear_dyn_ros.app.cli', 'study', 'paper', '--out',
-                        str(out), '--omega', '0.4', '2.2', '0.1', '--transient', '200',
-                        '--record', '40'], capture_output=True, text=True, env=env, cwd=ROOT,
-                       timeout=600)
+                        str(out)], capture_output=True, text=True, env=env, cwd=ROOT,
+                       timeout=900)
     assert r.returncode == 0, r.stderr
     return out
 
@@ -445,6 +449,17 @@ def test_paper_study_top_report_sets_each_presets_verdicts_side_by_side(paper_st
                                           for p in presets)
     # The estimate was fitted to nothing.
     assert not any(why.startswith('FITTED') for _, _, why in per['nasa_12_36'].values())
+
+
+def test_the_readme_quotes_the_studys_verdicts(paper_study_root):
+    """The verdict counts in the README are those of ``gear-dyn study paper`` now."""
+    text = ' '.join((ROOT / 'README.md').read_text().split())
+    for preset in study.PRESETS:
+        report = (paper_study_root / preset / 'report.md').read_text()
+        counts = re.search(r'Verdicts: (.*?)\.$', report, re.M).group(1)
+        quoted = re.search(rf'<!-- study-score:{preset} ?-->(.*?)<!-- end -->', text)
+        assert quoted, f'README: no <!-- study-score:{preset} --> figure'
+        assert quoted.group(1).strip() == counts, (preset, quoted.group(1), counts)
 
 
 def test_table_findings_score_each_band_of_the_paper():
