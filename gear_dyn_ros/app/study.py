@@ -441,8 +441,9 @@ def _why(f):
 
 
 def write_report(out, findings, tables, timings, settings, preset='nasa_12_36',
-                 fitted=()):
-    """Write ``report.md`` of one preset."""
+                 fitted=(), branches=None):
+    """Write ``report.md`` of one preset (``branches``: per motion, see study_branches)."""
+    branches = branches or {}
     counts = {v: sum(f.verdict == v for f in findings) for v in
               ('agree', 'partly', 'disagree', 'not shown', 'not compared')}
     if fitted:
@@ -476,10 +477,12 @@ def write_report(out, findings, tables, timings, settings, preset='nasa_12_36',
     lines += ['', '## Forward motion (Fig. 22)', '',
               '![bifurcation](forward/bifurcation.png)', '',
               '![amplitude](forward/amplitude_frequency.png)', '',
+              *([branches['forward'], ''] if branches.get('forward') else []),
               '### Separation and backside contact, forward motion (Table 2)', '',
               tables['forward'], '', '## Reverse motion (Fig. 23)', '',
               '![bifurcation](reverse/bifurcation.png)', '',
               '![amplitude](reverse/amplitude_frequency.png)', '',
+              *([branches['reverse'], ''] if branches.get('reverse') else []),
               '### Separation and backside contact, reverse motion (Table 3)', '',
               tables['reverse'], '', '## Nonlinear regimes (Fig. 24)', '']
     for label, w, direction, _, _ in REGIMES:
@@ -541,6 +544,9 @@ def study_preset(preset, out_dir, workers=None, progress=False, omega=(0.2, 3.5,
                 'backlash_amplitude.png')
     save_figure(lambda ax: amplitude_overlay(ax, damping), out / 'damping_amplitude.png')
     save_figure(lambda ax: bifurcation_overlay(ax, damping), out / 'damping_bifurcation.png')
+    branches = {k: study_branches(models[k], done[k], settings, omega, out / k / 'orbits',
+                                  title=f'{title}, {k}')
+                for k in ('forward', 'reverse')}
     findings, fw_rows = check_forward(done['forward'])
     rv_findings, rv_rows = check_reverse(done['reverse'])
     findings += rv_findings
@@ -554,7 +560,31 @@ def study_preset(preset, out_dir, workers=None, progress=False, omega=(0.2, 3.5,
     tables = {'forward': _events_md(fw_rows, TABLE2), 'reverse': _events_md(rv_rows, TABLE3)}
     timings = (f'{len(unique) * 2} sweeps of {omegas.size} frequencies in {t_sweeps:.1f} s, '
                f'{time.perf_counter() - t0:.1f} s in all')
-    return write_report(out, findings, tables, timings, full, preset, fitted), findings
+    return write_report(out, findings, tables, timings, full, preset, fitted,
+                        branches), findings
+
+
+def study_branches(model, results, settings, omega, out_dir, title=''):
+    """
+    Continue the branches behind a study's jumps into ``out_dir`` (``gear-dyn orbits``).
+
+    Only where the up/down sweeps jump (``jumps.csv`` has rows): the stable branches the
+    sweeps followed, the unstable ones between them and the folds or grazing points where
+    the jumps happen.  Returns a Markdown paragraph for the report ('' without jumps).
+    """
+    from .orbits import run_orbits, save_orbits
+    _, jumps = res.tables(results)
+    if not jumps:
+        return ''
+    orbits = run_orbits(model, omega, results, settings)
+    save_orbits(out_dir, orbits, {'study': title}, results, title=title)
+    points = [b for br in orbits.branches for b in br.bifurcations
+              if b.kind in ('fold', 'grazing_separation', 'grazing_backside')]
+    jumped = ', '.join(f"{j['direction']} at W = {j['omega_before']:.3g}" for j in jumps[:8])
+    near = ', '.join(f'{b.kind} {b.omega:.4f}' for b in sorted(points, key=lambda b: b.omega))
+    return (f'The sweeps jump ({jumped}); the continued branches (stable solid, unstable '
+            f'dashed, `gear-dyn orbits`) explain where: {near or "no fold or grazing point"}.'
+            f'\n\n![branches]({out_dir.parent.name}/orbits/orbit_amplitude_frequency.png)')
 
 
 def _available(presets):
