@@ -61,6 +61,8 @@ CONFIG, NOTES, CMD = (TOPICS[k].suffix for k in ('config', 'annotations', 'cmd')
 ALIGNED = tuple(t.suffix for t in LEGACY_STREAMS if t.analyzed and t.suffix != DTE)
 #: Signals decoded (the others are only counted).
 DECODED = (DTE,) + ALIGNED
+#: Signals only counted (their fields are checked, not converted).
+COUNTED = tuple(k for k in STREAMS if k not in DECODED)
 #: Field of the batched stream holding the sample times.
 TIME_FIELD = SAMPLE_FIELDS[0].path
 #: Every topic the reader takes, by suffix: the sample streams and the other analyzed ones.
@@ -136,13 +138,15 @@ def _cdr_text(body, pos, e):
     return raw.decode('utf-8', 'replace'), pos + 4 + length
 
 
-def decode_point_cloud(data, names=None):
+def decode_point_cloud(data, names=None, skip=()):
     """
     Decode a sensor_msgs/PointCloud2 CDR message into (stamp (s), {field: float64 array}).
 
     Fields are found by name in the message's own layout (any offset, datatype and byte
     order; a field with ``count`` > 1 gives its first element); ``names`` picks the fields
-    returned (default all).  Raises ValueError when the layout does not fit the data.
+    returned (default all); those also in ``skip`` are checked like the others but not
+    converted (their value is None).  Raises ValueError when the layout does not fit the
+    data.
     """
     e = _encapsulation(data)
     body = memoryview(data)[4:]
@@ -174,6 +178,8 @@ def decode_point_cloud(data, names=None):
         raise ValueError(f'{height} x {width} points of {point_step} bytes do not fit '
                          f'{size} bytes (row_step {row_step})')
     blob = body[pos:pos + size]
+    # Rows that follow each other without padding read as one strided column.
+    dense = height <= 1 or row_step == point_step * width
     out = {}
     for name in (layout if names is None else [k for k in names if k in layout]):
         offset, datatype, count = layout[name]
@@ -182,9 +188,16 @@ def decode_point_cloud(data, names=None):
         dt = np.dtype(('>' if bigendian else '<') + POINT_TYPES[datatype])
         if count < 1 or offset + dt.itemsize > point_step:
             raise ValueError(f'field {name} (offset {offset}) runs past its point')
-        rows = [np.ndarray((width,), dt, blob, offset + r * row_step, (point_step,))
-                for r in range(height)] if n else [np.zeros(0, dt)]
-        out[name] = np.concatenate(rows).astype(float)
+        if name in skip:
+            out[name] = None
+        elif not n:
+            out[name] = np.zeros(0)
+        elif dense:  # one copy, straight into native float64
+            out[name] = np.ndarray((n,), dt, blob, offset, (point_step,)).astype(float)
+        else:
+            out[name] = np.concatenate([
+                np.ndarray((width,), dt, blob, offset + r * row_step, (point_step,))
+                for r in range(height)]).astype(float)
     return sec + nanosec * 1e-9, out
 
 
@@ -331,6 +344,16 @@ class _Scanner:
     def _read(self, pos, n):
         self.fh.seek(pos)
         return self.fh.read(n)
+
+    def _record(self, pos, n):
+        """
+        Return the ``n`` bytes of a record's content at ``pos``.
+
+        Read, not memory-mapped: a mapped file that another program cuts short (a recorder
+        truncating to its last checkpoint after a full disk) ends the reader with SIGBUS,
+        where a read is just short and reported as damage.
+        """
+        return self._read(pos, n)
 
     def _damage(self, start, end, reason, times=None):
         """Return a damage entry for bytes start..end; times (ns) where known and plausible."""
@@ -496,7 +519,7 @@ class _Scanner:
             elif length > MAX_RECORD:
                 bad = _Bad(f'a record of {length} bytes is too large to read')
             if bad is None:
-                content = self._read(pos + 9, length)
+                content = self._record(pos + 9, length)
                 try:
                     if op == OP_CHUNK:
                         items = [self._inner(item) for item in parse_chunk(content)]
@@ -620,7 +643,10 @@ class _Aligner:
         self._ready(final)
         if self.out and (flush or final or self.out_n >= BATCH):
             parts, self.out, self.out_n = self.out, [], 0
-            yield Block(*(np.concatenate([p[i] for p in parts]) for i in range(4)))
+            if len(parts) == 1:  # one message's samples: as they are, no copy
+                yield Block(*parts[0])
+            else:
+                yield Block(*(np.concatenate([p[i] for p in parts]) for i in range(4)))
 
 
 def bag_files(path):
@@ -746,15 +772,16 @@ class SimBagStream:
 
     def _batch(self, data):
         """Take one message of the batched stream (every signal of a tick)."""
-        _, cols = decode_point_cloud(data, (TIME_FIELD,) + STREAMS)
+        _, cols = decode_point_cloud(data, (TIME_FIELD,) + STREAMS, skip=COUNTED)
         if TIME_FIELD not in cols or DTE not in cols:
             raise ValueError(f'no {TIME_FIELD!r} or {DTE!r} field')
         t = cols[TIME_FIELD]
         if not t.size:
             return
         self._check_times(t, self._last_batch)
-        nan = np.full(t.size, np.nan)
-        self._aligner.push_block(t, cols[DTE], cols.get(RATE, nan), cols.get(CONTACT, nan))
+        rate, contact = (cols[k] if k in cols else np.full(t.size, np.nan)
+                         for k in (RATE, CONTACT))
+        self._aligner.push_block(t, cols[DTE], rate, contact)
         self._last_batch = float(t[-1])
         self.present.update(k for k in STREAMS if k in cols)
         self.last_sample = float(t[-1])

@@ -1127,12 +1127,12 @@ def _save_window(out, w, meta, plots, window):
         freq, order, amp = amplitude_spectrum(w.tau, w.dte, w.omega)
     out.mkdir(parents=True, exist_ok=True)
     files = {}
-    res.write_rows(out / 'time_history.csv', ['tau', 'dte', 'dte_rate', 'contact'],
-                   zip(w.tau, w.dte, w.dte_rate, w.contact), files)
-    res.write_rows(out / 'poincare.csv', ['index', 'dte', 'dte_rate'],
-                   ((i, p[0], p[1]) for i, p in enumerate(points)), files)
-    res.write_rows(out / 'spectrum.csv', ['frequency', 'order', 'amplitude'],
-                   zip(freq, order, amp), files)
+    res.write_columns(out / 'time_history.csv', ['tau', 'dte', 'dte_rate', 'contact'],
+                      [[w.tau, w.dte, w.dte_rate, w.contact]], files)
+    res.write_columns(out / 'poincare.csv', ['index', 'dte', 'dte_rate'],
+                      res.point_blocks(points), files)
+    res.write_columns(out / 'spectrum.csv', ['frequency', 'order', 'amplitude'],
+                      [[freq, order, amp]], files)
     failed = res.failed_files(files)
     res.write_json(out / 'simulation.json', dict(
         meta, **res.stamp(), omega=w.omega, summary=row, files=files,
@@ -1147,8 +1147,8 @@ def _save_ramp(out, analysis, base, plots):
     """Write a ramp's Poincare points, order map (and plots); returns the files dict."""
     ramp = analysis.ramp
     files = {}
-    res.write_rows(out / 'ramp_poincare.csv', ['time', 'omega', 'dte'],
-                   (row for arr in ramp.points.blocks() for row in arr.tolist()), files)
+    res.write_columns(out / 'ramp_poincare.csv', ['time', 'omega', 'dte'],
+                      ([arr[:, 0], arr[:, 1], arr[:, 2]] for arr in ramp.points.blocks()), files)
     res.write_file(out / 'order_map.npz', lambda fh: np.savez_compressed(
         fh, omega=ramp.map_omega, orders=ramp.orders, amplitude=ramp.amplitude,
         windows_per_column=np.array(ramp.windows_per_column)), True, files)
