@@ -121,6 +121,29 @@ def _directions(results):
             yield d, r
 
 
+def distinct_points(omega, points, tol=0.0):
+    """
+    Return the (W, value) pairs to draw of a (frequency x point) array of Poincare values.
+
+    Within each frequency, a value closer than ``tol`` to the one before it (in sorted
+    order) is left out: a period-P response's record holds each of its P points
+    many times over, and markers drawn on the same spot add nothing.  A frequency without a
+    finite value keeps one (non-finite) entry, so every W stays in the data.
+    """
+    points = np.asarray(points, dtype=float)
+    omega = np.asarray(omega, dtype=float)
+    if not points.size:
+        return np.repeat(omega, points.shape[1] if points.ndim == 2 else 0), points.ravel()
+    v = np.sort(np.where(np.isfinite(points), points, np.inf), axis=1)
+    keep = np.ones(v.shape, dtype=bool)
+    with np.errstate(invalid='ignore'):
+        keep[:, 1:] = np.diff(v, axis=1) > tol
+    keep[:, 1:] &= np.isfinite(v[:, 1:])
+    v[~np.isfinite(v)] = np.nan
+    rows = np.nonzero(keep)[0]
+    return omega[rows], v[keep]
+
+
 def bifurcation(ax, results, marker_size=1.6, scales=None):
     """
     Bifurcation diagram of the Poincare maps: every recorded point against W.
@@ -128,12 +151,13 @@ def bifurcation(ax, results, marker_size=1.6, scales=None):
     Down sweep: black rings; up sweep: red dots on top of them (see the module doc).
     """
     shown = []
+    span = _finite_range(*(r.poincare[:, :, 0] for _, r in _directions(results)))
+    tol = 1e-6 * (span[1] - span[0]) if span else 0.0
     for d, r in _directions(results):
-        n = r.poincare.shape[1]
         size = marker_size * (2.2 if d == 'down' else 1.0)
-        ax.plot(np.repeat(r.omega, n), r.poincare[:, :, 0].ravel(), linestyle='none',
-                markersize=size, color=COLOURS[d], markeredgecolor=COLOURS[d],
-                label=LABELS[d], rasterized=True, **MARKERS[d])
+        x, y = distinct_points(r.omega, r.poincare[:, :, 0], tol)
+        ax.plot(x, y, linestyle='none', markersize=size, color=COLOURS[d],
+                markeredgecolor=COLOURS[d], label=LABELS[d], rasterized=True, **MARKERS[d])
         shown.append(r.poincare[:, :, 0])
     ax.set_xlabel(W_LABEL)
     ax.set_ylabel(DTE_LABEL + ' at the Poincare phase')
@@ -286,13 +310,36 @@ def _render(path, make, files=None):
     return paths
 
 
+#: Margins of every figure around its axes (inches): left (tick labels and y label), right,
+#: bottom (tick labels and x label), top (the axes title); the top grows by
+#: :data:`RPM_MARGIN` for a secondary rpm axis and by :data:`SUPTITLE_MARGIN` for a figure
+#: title.  Fixed, so no layout engine measures every text at every draw (constrained layout
+#: took 40 % of the drawing time, and each figure is drawn twice: PNG and SVG).
+MARGINS = {'left': 0.75, 'right': 0.2, 'bottom': 0.55, 'top': 0.35}
+RPM_MARGIN = 0.42
+SUPTITLE_MARGIN = 0.22
+
+
+def _layout(fig, ax, title):
+    """Place ``ax`` (and its colorbar) in ``fig`` with the fixed :data:`MARGINS`."""
+    width, height = fig.get_size_inches()
+    rpm = RPM_MARGIN if ax.child_axes else 0.0
+    top = MARGINS['top'] + rpm + (SUPTITLE_MARGIN if title else 0.0)
+    fig.subplots_adjust(left=MARGINS['left'] / width, right=1 - MARGINS['right'] / width,
+                        bottom=MARGINS['bottom'] / height, top=1 - top / height)
+    if ax.get_title():  # placed above the rpm axis here, not measured at every draw
+        axes_height = height * (1 - top / height - MARGINS['bottom'] / height)
+        ax.set_title(ax.get_title(), y=1.0 + rpm / axes_height)
+
+
 def _figure(draw, size, title=''):
-    """Return a new figure of ``size`` (constrained layout) with ``draw(ax)`` drawn."""
-    fig, ax = plt.subplots(figsize=size, layout='constrained')
+    """Return a new figure of ``size`` (fixed margins, :func:`_layout`) with ``draw(ax)``."""
+    fig, ax = plt.subplots(figsize=size)
     try:
         draw(ax)
         if title:
             fig.suptitle(_title(title), fontsize='small')
+        _layout(fig, ax, title)
     except BaseException:
         plt.close(fig)
         raise

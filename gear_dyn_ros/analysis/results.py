@@ -27,6 +27,7 @@ import math
 import os
 from pathlib import Path
 import platform
+import re
 import secrets
 import sys
 
@@ -165,6 +166,70 @@ def _fmt(v):
     return v
 
 
+class Cells(list):
+    """A column of CSV cells already formatted (by :func:`column_cells`): written as is."""
+
+
+#: Characters that make the csv module quote a cell (its default dialect, QUOTE_MINIMAL).
+_QUOTED = re.compile('[,"\r\n]')
+
+
+def _text_cell(v):
+    """Return one cell as the csv module writes :func:`_fmt` of ``v``."""
+    v = _fmt(v)
+    if v is None:
+        return ''
+    text = v if isinstance(v, str) else str(v)
+    if _QUOTED.search(text):
+        return '"' + text.replace('"', '""') + '"'
+    return text
+
+
+def column_cells(values):
+    """
+    Return one column's CSV cells as :func:`write_rows` writes them, as a :class:`Cells`.
+
+    A float array becomes ``repr`` of each value (the shortest exact text; non-finite values
+    empty), an integer array its decimal digits, in one pass each; anything else goes cell
+    by cell through the csv module's rules (strings quoted where they hold a comma, a quote
+    or a line break).
+    """
+    if isinstance(values, Cells):
+        return values
+    if isinstance(values, np.ndarray) and values.dtype.kind == 'f':
+        cells = Cells(map(float.__repr__, values.astype(float, copy=False).tolist()))
+        for i in np.flatnonzero(~np.isfinite(values)).tolist():
+            cells[i] = ''
+        return cells
+    if isinstance(values, np.ndarray) and values.dtype.kind in 'iu':
+        return Cells(map(str, values.tolist()))
+    return Cells(map(_text_cell, values))
+
+
+def write_columns(path, columns, blocks, files=None):
+    """
+    Write a table given column by column, atomically, with the bytes :func:`write_rows` gives.
+
+    ``blocks`` is an iterable of blocks (written in order), each a list of one column per
+    name in ``columns``: an array or sequence of equal length, formatted by
+    :func:`column_cells`, or a ``str``, the same text in every row of the block.  The
+    csv module's dialect: comma separated, lines ending in CRLF.
+    """
+    def write(fh):
+        fh.write(','.join(map(_text_cell, columns)) + '\r\n')
+        for block in blocks:
+            n = next((len(c) for c in block if not isinstance(c, str)), 0)
+            if not n:
+                continue
+            cells = [[_text_cell(c)] * n if isinstance(c, str) else column_cells(c)
+                     for c in block]
+            if len(cells) == 1:  # the csv module quotes a lone empty cell
+                cells = [['""' if c == '' else c for c in cells[0]]]
+            fh.write('\r\n'.join(map(','.join, zip(*cells))))
+            fh.write('\r\n')
+    return write_file(path, write, files=files)
+
+
 def _int_or_blank(v):
     return int(v) if np.isfinite(v) else ''
 
@@ -267,6 +332,53 @@ def poincare_rows(results):
                            'dte_rate': rate}
 
 
+def summary_blocks(results, scales=None):
+    """
+    Yield the rows of :func:`summary_rows` as :func:`write_columns` blocks, one a direction.
+
+    The same cells (the columns of :func:`summary_columns`), computed column by column:
+    ``period`` and ``switches`` as integers (empty where not finite), the SI columns by the
+    same arithmetic as :func:`si_values`.
+    """
+    lyapunov = has_lyapunov(results)
+    for r in results.values():
+        omega = np.asarray(r.omega)
+        block = [r.direction, omega]
+        for c in STAT_COLUMNS:
+            v = np.asarray(r.stats[c])
+            if c in ('period', 'switches'):
+                v = Cells(str(int(x)) if math.isfinite(x) else '' for x in v.tolist())
+            block.append(v)
+        if lyapunov:
+            for c in LYAPUNOV_COLUMNS:
+                block.append([str(x) for x in r.extra[c]] if c == 'regime'
+                             else np.asarray(r.extra[c], dtype=float))
+        if scales:
+            rpm = pinion_rpm(omega, scales)
+            um = float(scales['half_backlash']) * 1e6
+            block += [rpm, scales['teeth_p'] * rpm / 60.0] + [
+                np.asarray(r.stats[c], dtype=float) * um
+                for c in ('dte_min', 'dte_max', 'dte_rms')]
+        yield block
+
+
+def poincare_blocks(results):
+    """Yield the rows of :func:`poincare_rows` as :func:`write_columns` blocks, by direction."""
+    for r in results.values():
+        p = np.asarray(r.poincare, dtype=float)
+        if not p.size:
+            continue
+        i, j = np.nonzero(np.isfinite(p[:, :, 0]))
+        omega = column_cells(np.asarray(r.omega))
+        yield [r.direction, Cells(omega[k] for k in i.tolist()), j, p[i, j, 0], p[i, j, 1]]
+
+
+def point_blocks(points):
+    """One window's Poincare points as a :func:`write_columns` block: index, dte, dte_rate."""
+    pts = np.asarray(points)
+    return [[np.arange(len(pts)), pts[:, 0], pts[:, 1]]] if len(pts) else []
+
+
 def tables(results, jump_threshold=0.05):
     """Build the event (separation/backside start-end) rows and jump rows of all sweeps."""
     events, jumps = [], []
@@ -307,9 +419,9 @@ def save_result(out_dir, results, metadata, plots=False, title=''):
                                                 else float)
     scales = physical_scales(metadata)
     write_file(out / 'result.npz', lambda fh: np.savez_compressed(fh, **arrays), True, files)
-    _write_csv(out / 'summary.csv', summary_columns(scales, has_lyapunov(results)),
-               summary_rows(results, scales), files)
-    _write_csv(out / 'poincare.csv', POINCARE_COLUMNS, poincare_rows(results), files)
+    write_columns(out / 'summary.csv', summary_columns(scales, has_lyapunov(results)),
+                  summary_blocks(results, scales), files)
+    write_columns(out / 'poincare.csv', POINCARE_COLUMNS, poincare_blocks(results), files)
     events, jumps = tables(results)
     _write_csv(out / 'events.csv', EVENT_COLUMNS, events, files)
     _write_csv(out / 'jumps.csv', JUMP_COLUMNS, jumps, files)
@@ -443,13 +555,13 @@ def save_single_run(out_dir, samples, poincare, metadata, period_max=32, period_
     if force is not None:
         columns.append('mesh_force')
     series = [samples.tau, samples.dte, samples.dte_rate, samples.contact.astype(int)]
-    write_rows(out / 'time_history.csv', columns,
-               zip(*(series + ([force] if force is not None else []))), files)
-    write_rows(out / 'poincare.csv', ['index', 'dte', 'dte_rate'],
-               ((i, p[0], p[1]) for i, p in enumerate(poincare)), files)
+    write_columns(out / 'time_history.csv', columns,
+                  [series + ([force] if force is not None else [])], files)
+    write_columns(out / 'poincare.csv', ['index', 'dte', 'dte_rate'], point_blocks(poincare),
+                  files)
     freq, order, amp = amplitude_spectrum(samples.tau, samples.dte, samples.omega)
-    write_rows(out / 'spectrum.csv', ['frequency', 'order', 'amplitude'],
-               zip(freq, order, amp), files)
+    write_columns(out / 'spectrum.csv', ['frequency', 'order', 'amplitude'],
+                  [[freq, order, amp]], files)
     save_simulation_plots(samples, poincare, order, amp, out, files=files)
     meta = dict(metadata, omega=samples.omega, summary=row, versions=versions(),
                 status='partial' if failed_files(files) else 'complete', files=files)

@@ -16,6 +16,7 @@ mapping, validated once by :func:`resolve_settings`; the workers get the objects
 
 from collections.abc import Mapping
 from concurrent.futures import ProcessPoolExecutor
+import dataclasses
 import multiprocessing
 import os
 import queue as queue_mod
@@ -29,7 +30,7 @@ from .lyapunov import classify, largest_lyapunov, LyapunovEstimate
 from .poincare import response_period
 from .progress import Progress
 from .restart import end_state
-from ..core.errors import ConfigError, IntegrationError
+from ..core.errors import ConfigError, GearDynError, IntegrationError
 from ..core.settings import (DIRECTIONS, IntegratorSettings, ordered, SamplingSettings,
                              split_settings, WindowSettings)
 from ..engine.solver import GearSolver
@@ -199,6 +200,36 @@ def _with_progress(task, progress):
     return task[:5] + (progress,) + task[6:]
 
 
+def warm_kernels(tasks):
+    """
+    Load the kernels every task needs in this process, so that forked workers start warm.
+
+    The first use of the numba kernels in a process costs about 0.45 s of CPU (numba's
+    typing and target set-up, the cached machine code loaded), paid by every worker forked
+    before it.  One frequency of each distinct (model type, integrator settings, sampling,
+    Lyapunov) set of the tasks is run here, at its highest W (the fewest steps a mesh
+    period), with a 1 + 2 mesh-period window, and thrown away; a failure is left to the
+    real run to report.
+    """
+    seen = set()
+    for task in tasks:
+        task = _with_progress(task, None)
+        model, omegas, direction, settings = task[:4]
+        lyapunov = bool(task[8]) if len(task) > 8 else False
+        try:
+            integrator, sampling, window = resolve_settings(settings, task[4])
+            key = (type(model), integrator, sampling.samples_per_mesh, lyapunov)
+            if key in seen or not len(omegas):
+                continue
+            seen.add(key)
+            brief = dataclasses.replace(window, transient=1, record=2)
+            fastest = np.max(np.asarray(omegas, dtype=float))  # fewest steps a period
+            run_sweep(model, np.array([fastest]), direction, (integrator, sampling, brief),
+                      lyapunov=lyapunov)
+        except (GearDynError, ArithmeticError, ValueError, TypeError):
+            continue
+
+
 def run_tasks(tasks, workers=None, progress=False):
     """
     Run sweep tasks (tuples of :func:`run_sweep` arguments) in parallel processes.
@@ -213,8 +244,10 @@ def run_tasks(tasks, workers=None, progress=False):
         results = [run_sweep(*_with_progress(t, bar.add)) for t in tasks]
         bar.close()
         return results
-    ctx = multiprocessing.get_context('fork' if 'fork' in
-                                      multiprocessing.get_all_start_methods() else 'spawn')
+    fork = 'fork' in multiprocessing.get_all_start_methods()
+    if fork:
+        warm_kernels(tasks)
+    ctx = multiprocessing.get_context('fork' if fork else 'spawn')
     q = ctx.Queue()
     with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker,
                              initargs=(q,)) as pool:
