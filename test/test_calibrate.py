@@ -214,3 +214,21 @@ def test_the_paper_preset_is_labelled_calibrated_and_keeps_the_estimate_beside_i
     for flank in ('forward', 'reverse'):
         model, _ = dimensionless_model(paper, flank)
         assert 0.1 < model.load < 1.0
+
+
+def test_sweep_grid_on_a_dask_cluster_writes_what_the_process_pool_writes(run_cli, tmp_path,
+                                                                          literature_yaml):
+    """``gear-dyn sweep --grid --scheduler dask``: the same executor as calibrate, same files."""
+    common = [literature_yaml, '--omega', '0.8', '1.2', '0.1', '--transient', '100',
+              '--record', '20', '--grid', 'damping_ratio=0.02,0.05', '--no-plots',
+              '--workers', '2']
+    local = run_cli('sweep', *common, '--out', tmp_path / 'local')
+    dask = run_cli('sweep', *common, '--out', tmp_path / 'dask', '--scheduler', 'dask')
+    assert local.returncode == dask.returncode == 0, dask.stderr
+    for sub in ('damping_ratio=0.02', 'damping_ratio=0.05'):
+        for name in ('poincare.csv', 'summary.csv', 'events.csv'):
+            a = (tmp_path / 'local' / sub / name).read_bytes()
+            assert a == (tmp_path / 'dask' / sub / name).read_bytes(), (sub, name)
+    bad = run_cli('sweep', *common, '--out', tmp_path / 'bad', '--scheduler', 'bogus')
+    assert bad.returncode == 2 and "--scheduler: invalid value 'bogus'" in bad.stderr
+    assert 'Traceback' not in bad.stderr

@@ -267,36 +267,47 @@ def run_tasks(tasks, workers=None, progress=False):
     return results
 
 
+def _run(tasks, workers, progress, executor):
+    """Run sweep tasks here (:func:`run_tasks`) or on an executor (Dask, ...)."""
+    if executor is None:
+        return run_tasks(tasks, workers, progress)
+    from .executor import run_tasks as run_on  # (executor imports this module)
+    return run_on(tasks, workers, progress, executor)
+
+
 def sweep(model, omegas, directions=DIRECTIONS, settings=None, samples_per_mesh=None,
-          workers=None, progress=False, label='', lyapunov=False):
+          workers=None, progress=False, label='', lyapunov=False, executor=None):
     """
     Up and/or down sweeps of one model in parallel; returns {direction: SweepResult}.
 
     ``settings``, ``samples_per_mesh`` and ``lyapunov`` as for :func:`run_sweep`, validated
-    once here.
+    once here; ``executor``: an :class:`~gear_dyn_ros.analysis.executor.Executor` to run the
+    directions on (None: a local process pool of ``workers``).
     """
     settings = resolve_settings(settings, samples_per_mesh)
     tasks = [(model, omegas, d, settings, None, None, '', False, lyapunov)
              for d in directions]
-    results = run_tasks(tasks, workers, progress)
+    results = _run(tasks, workers, progress, executor)
     for r in results:
         r.label = label
     return {r.direction: r for r in results}
 
 
 def sweep_grid(models, omegas, directions=DIRECTIONS, settings=None, samples_per_mesh=None,
-               workers=None, progress=False, lyapunov=False):
+               workers=None, progress=False, lyapunov=False, executor=None):
     """
     Sweeps of several models (e.g. a backlash x damping grid) all in one process pool.
 
     ``models`` maps a label to a Dimensionless model; returns {label: {direction: result}}.
-    ``settings`` and ``samples_per_mesh`` as for :func:`run_sweep`, validated once here.
+    ``settings`` and ``samples_per_mesh`` as for :func:`run_sweep`, validated once here;
+    ``executor`` as for :func:`sweep` (what ``gear-dyn sweep --grid`` and ``gear-dyn study``
+    run on with ``--scheduler``).
     """
     settings = resolve_settings(settings, samples_per_mesh)
     labels = list(models)
     tasks = [(models[k], omegas, d, settings, None, None, '', False, lyapunov)
              for k in labels for d in directions]
-    results = run_tasks(tasks, workers, progress)
+    results = _run(tasks, workers, progress, executor)
     out = {k: {} for k in labels}
     for (k, d), r in zip([(k, d) for k in labels for d in directions], results):
         r.label = k

@@ -11,6 +11,7 @@ stopped early on a non-finite response: every file written, marked 'partial').
 """
 
 import argparse
+import contextlib
 import csv
 import itertools
 import json
@@ -147,6 +148,10 @@ def build_parser():
                          '--grid damping_ratio=0.01,0.05')
     sw.add_argument('--workers', type=int, default=None,
                     help='parallel processes (default: all cores)')
+    sw.add_argument('--scheduler', default=None, metavar='ADDRESS',
+                    help='run the sweeps on Dask: dask (a LocalCluster of --workers '
+                    'processes here), tcp://host:8786 (an existing cluster); also processes, '
+                    'serial (default: a local process pool)')
     sw.add_argument('--no-progress', action='store_true', help='no progress bar')
     sw.add_argument('--no-plots', action='store_true', help='tables and result file only')
     sw.add_argument('--orbits', action='store_true',
@@ -226,6 +231,8 @@ def build_parser():
     st.add_argument('--transient', type=_positive_int('transient'), default=1000)
     st.add_argument('--record', type=_positive_int('record'), default=200)
     st.add_argument('--workers', type=int, default=None)
+    st.add_argument('--scheduler', default=None, metavar='ADDRESS',
+                    help="the sweeps' executor, as for sweep --scheduler")
 
     sf = sub.add_parser('stiffness', help='static mesh stiffness: fit LTCA/FEM tables or '
                         'estimate from the gear geometry, into a gear-pair file')
@@ -353,9 +360,10 @@ def cmd_sweep(args):
         models[label] = model
         info[label] = (cfg, scales)
     args.out.mkdir(parents=True, exist_ok=True)
-    all_results = sweep_grid(models, omegas, directions, settings, workers=args.workers,
-                             progress=not args.no_progress and sys.stderr.isatty(),
-                             lyapunov=args.lyapunov)
+    with _executor(args) as executor:
+        all_results = sweep_grid(models, omegas, directions, settings, workers=args.workers,
+                                 progress=not args.no_progress and sys.stderr.isatty(),
+                                 lyapunov=args.lyapunov, executor=executor)
     index = []
     status = EXIT_OK
     for label, results in all_results.items():
@@ -589,10 +597,26 @@ def cmd_study(args):
     from ..analysis.sweep import omega_grid
 
     omega_grid(*args.omega)
-    report = run_paper_study(args.out, args.workers, sys.stderr.isatty(), tuple(args.omega),
-                             args.transient, args.record)
+    with _executor(args) as executor:
+        report = run_paper_study(args.out, args.workers, sys.stderr.isatty(),
+                                 tuple(args.omega), args.transient, args.record,
+                                 executor=executor)
     print(f'report: {report}')
     return 0
+
+
+@contextlib.contextmanager
+def _executor(args):
+    """Yield the executor of ``--scheduler`` (None without it); close it afterwards."""
+    if args.scheduler is None:
+        yield None
+        return
+    from ..analysis.executor import make_executor
+    executor = make_executor(args.scheduler, args.workers)
+    try:
+        yield executor
+    finally:
+        executor.close()
 
 
 def cmd_stiffness(args):

@@ -506,7 +506,7 @@ def write_report(out, findings, tables, timings, settings, preset='nasa_12_36',
 
 
 def study_preset(preset, out_dir, workers=None, progress=False, omega=(0.2, 3.5, 0.01),
-                 transient=1000, record=200, samples_per_mesh=32):
+                 transient=1000, record=200, samples_per_mesh=32, executor=None):
     """Run every dynamic study of section 3 on one preset; returns (report path, findings)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -520,7 +520,7 @@ def study_preset(preset, out_dir, workers=None, progress=False, omega=(0.2, 3.5,
     unique = {k: m for k, m in models.items()
               if k in ('forward', 'reverse') or m not in (models['forward'],)}
     done = sweep_grid(unique, omegas, ('up', 'down'), settings, workers=workers,
-                      progress=progress)
+                      progress=progress, executor=executor)
     for k, m in models.items():
         if k not in done:
             done[k] = done['forward']
@@ -647,9 +647,13 @@ def write_summary(out, studies):
 
 
 def run_paper_study(out_dir, workers=None, progress=False, omega=(0.2, 3.5, 0.01),
-                    transient=1000, record=200, samples_per_mesh=32, presets=PRESETS):
+                    transient=1000, record=200, samples_per_mesh=32, presets=PRESETS,
+                    executor=None):
     """
     Run every dynamic study of the paper's section 3 on each preset found.
+
+    ``executor``: an :class:`~gear_dyn_ros.analysis.executor.Executor` the sweeps run on
+    (``--scheduler``; None: a local process pool of ``workers``).
 
     Each preset's files and report go to ``out_dir/<preset>/``; ``out_dir/report.md``
     sets the verdicts side by side.  Returns the path of the top-level report.
@@ -662,5 +666,5 @@ def run_paper_study(out_dir, workers=None, progress=False, omega=(0.2, 3.5, 0.01
     studies = {}
     for name in names:
         _, studies[name] = study_preset(name, out / name, workers, progress, omega,
-                                        transient, record, samples_per_mesh)
+                                        transient, record, samples_per_mesh, executor)
     return write_summary(out, studies)
