@@ -346,7 +346,7 @@ def test_damping_rules_verdicts_and_counts(amplitude, backside, odd, verdicts):
         f'{k}: {n}' for k, n in zip(DAMPING_KEYS, odd)) + (
         '; of them with no period up to 32 (chaotic or quasi-periodic): ') + ', '.join(
         f'{k}: 0' for k in DAMPING_KEYS) + '.'
-    assert (findings[2].why == 'no chaotic (aperiodic) response found') == any(odd)
+    assert (findings[2].why == 'no chaotic response found') == any(odd)
     assert (findings[1].why == '') == (backside[0] > 0)
 
 
@@ -372,26 +372,40 @@ def test_damping_amplitude_rule_is_partly_when_amplitude_only_sometimes_falls():
     assert f.verdict == 'partly'
 
 
-def test_regime_verdicts_compare_the_recorded_period_with_the_papers(monkeypatch, tmp_path):
-    ours = {'I': 0, 'II': 2, 'III': 1, 'IV': 3}
+@pytest.mark.parametrize('labels, verdicts', [
+    ({'I': (0, 'chaotic'), 'II': (2, 'periodic'), 'III': (1, 'periodic'),
+      'IV': (3, 'periodic')}, ['agree', 'agree', 'disagree', 'disagree']),
+    ({'I': (0, 'transient'), 'II': (2, 'transient'), 'III': (4, 'periodic'),
+      'IV': (0, 'quasi_periodic')}, ['partly', 'disagree', 'agree', 'partly']),
+    ({'I': (0, 'quasi_periodic'), 'II': (1, 'periodic'), 'III': (0, 'chaotic'),
+      'IV': (0, 'chaotic')}, ['agree', 'disagree', 'disagree', 'agree'])])
+def test_regime_verdicts_use_the_lyapunov_labels(monkeypatch, tmp_path, labels, verdicts):
     paths = []
 
     def fake_sweep(model, omegas, direction, settings, keep_solver):
         paths.append((direction, np.asarray(omegas)))
-        solver = SimpleNamespace(record=lambda n, samples: (None, None, SimpleNamespace()))
+        solver = SimpleNamespace(record=lambda n, samples: (None, None, SimpleNamespace()),
+                                 y=(1.0, 0.0), t=0.0, phase_index=0, case=len(paths))
         return None, solver
 
+    def fake_lyapunov(solver, samples, spm, window, start):
+        regime = labels[study.REGIMES[solver.case - 1][0]][1]
+        return {'lyapunov': 0.25 if regime == 'chaotic' else -0.5, 'lyapunov_error': 0.0,
+                'regime': regime}
+
     def fake_save(out_dir, samples, points, metadata):
-        return {'period': ours[metadata['case']], 'dte_min': -1.25, 'dte_max': 2.5,
+        return {'period': labels[metadata['case']][0], 'dte_min': -1.25, 'dte_max': 2.5,
                 'frac_separation': 0.25}
 
     monkeypatch.setattr(study, 'run_sweep', fake_sweep)
+    monkeypatch.setattr(study, 'lyapunov_row', fake_lyapunov)
     monkeypatch.setattr(study.res, 'save_single_run', fake_save)
     findings = study.regimes(None, split_settings({'record': 40}), tmp_path)
-    assert [f.verdict for f in findings] == ['agree', 'agree', 'disagree', 'disagree']
+    assert [f.verdict for f in findings] == verdicts
     assert [f.ours for f in findings] == [
-        f'period {p}; DTE -1.250 .. 2.500, separation 25%.'
-        for p in ('none up to 32', 2, 1, 3)]
+        f"{r}, period {p or 'none up to 32'}, largest Lyapunov exponent "
+        f"{0.25 if r == 'chaotic' else -0.5:.3g} per mesh period; DTE -1.250 .. 2.500, "
+        'separation 25%.' for p, r in (labels[c[0]] for c in study.REGIMES)]
     # Each regime is reached along its own branch, from below (up) or above (down).
     assert [(d, w[-1], bool(np.all(w[:-1] < w[-1]))) for d, w in paths] == [
         (d, w, d == 'up') for _, w, d, _, _ in study.REGIMES]
@@ -486,8 +500,11 @@ def read_csv(path):
 def summary(out, name):
     """Return {direction: {column: array}} from ``name``/summary.csv, in sweep order."""
     rows = read_csv(out / name / 'summary.csv')
-    return {d: {c: np.array([float(r[c]) for r in rows if r['direction'] == d])
-                for c in rows[0] if c != 'direction'} for d in ('up', 'down')}
+
+    def column(c, d):
+        values = [r[c] for r in rows if r['direction'] == d]
+        return np.array(values if c == 'regime' else [float(v) for v in values])
+    return {d: {c: column(c, d) for c in rows[0] if c != 'direction'} for d in ('up', 'down')}
 
 
 def report_findings(out):
@@ -558,12 +575,15 @@ def test_paper_study_forward_findings_follow_from_the_forward_csv_files(paper_st
     ours, verdict, _ = reported(found, BACKSIDE)
     assert verdict == ('agree' if back['down'] and not back['up'] else 'disagree')
     assert ours.endswith(f"lowest lambda bar {s['down']['dte_min'].min():.3f}.")
-    aperiodic = np.round(np.concatenate([s[d]['omega'][s[d]['period'] == 0]
+    # The study's sweeps carry the Lyapunov regime labels: chaotic or quasi-periodic count.
+    unsteady = {d: np.isin(s[d]['regime'], ('chaotic', 'quasi_periodic')) for d in s}
+    aperiodic = np.round(np.concatenate([s[d]['omega'][unsteady[d]]
                                          for d in ('up', 'down')]), 3).tolist()
-    hits = sum(any(abs(w - target) <= 0.02 for w in aperiodic) for target in (0.46, 0.51))
+    hits = sum(any(abs(w - target) <= 0.02 for w in s[d]['omega'][unsteady[d]])
+               for target, d in ((0.46, 'down'), (0.51, 'up')))
     assert reported(found, UNSTEADY)[:2] == (
-        f'frequencies with no period <= 32: {aperiodic or "none"}.',
-        ('agree', 'partly', 'disagree')[2 - hits])
+        'frequencies labelled chaotic or quasi-periodic (Lyapunov exponent and regime '
+        f'rules): {aperiodic or "none"}.', ('agree', 'partly', 'disagree')[2 - hits])
 
 
 def test_paper_study_reverse_findings_follow_from_the_reverse_csv_files(paper_study):
@@ -628,11 +648,11 @@ def test_paper_study_backlash_and_damping_findings_follow_from_their_csv_files(p
         'frequencies with backside contact: ' + listing(back, str),
         'agree' if falls(back) and back[DAMPING_KEYS[0]] > 0 else 'not shown')
     odd = per_study(DAMPING_KEYS, lambda s: int(sum(np.sum(s[d]['period'] != 1) for d in s)))
-    chaos = per_study(DAMPING_KEYS, lambda s: int(sum(np.sum(s[d]['period'] == 0)
+    chaos = per_study(DAMPING_KEYS, lambda s: int(sum(np.sum(s[d]['regime'] == 'chaotic')
                                                       for d in s)))
     ours, verdict, _ = reported(found, 'Chaotic and subharmonic')
     assert ours == ('frequencies not of period 1: ' + listing(odd, str)[:-1] + '; of them '
-                    'with no period up to 32 (chaotic or quasi-periodic): '
+                    'labelled chaotic (a positive, converged Lyapunov exponent): '
                     + listing(chaos, str))
     if not any(odd.values()):
         assert verdict == 'disagree'
@@ -644,11 +664,19 @@ def test_paper_study_fig24_verdicts_follow_from_each_regimes_recorded_period(pap
     found = report_findings(paper_study)
     for label, w, direction, _, _ in study.REGIMES:
         with open(paper_study / f'fig24_{label}' / 'simulation.json') as fh:
-            row = json.load(fh)['summary']
+            sim = json.load(fh)
+        row, regime = sim['summary'], sim['regime']
+        if PAPER_PERIOD[label]:
+            expected = 'agree' if (regime, row['period']) == ('periodic', PAPER_PERIOD[
+                label]) else 'disagree'
+        else:
+            expected = {'periodic': 'disagree', 'transient': 'partly'}.get(regime, 'agree')
+            if label == 'IV' and regime == 'quasi_periodic':
+                expected = 'partly'
         assert reported(found, f'Case {label}, W = {w} ({direction})')[:2] == (
-            f"period {row['period'] or 'none up to 32'}; DTE {row['dte_min']:.3f} .. "
-            f"{row['dte_max']:.3f}, separation {row['frac_separation']:.0%}.",
-            'agree' if row['period'] == PAPER_PERIOD[label] else 'disagree')
+            f"{regime}, period {row['period'] or 'none up to 32'}, largest Lyapunov exponent "
+            f"{sim['lyapunov']:.3g} per mesh period; DTE {row['dte_min']:.3f} .. "
+            f"{row['dte_max']:.3f}, separation {row['frac_separation']:.0%}.", expected)
 
 
 @pytest.mark.parametrize('name, table', [('forward', 'Table 2'), ('reverse', 'Table 3')])

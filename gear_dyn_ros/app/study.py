@@ -23,7 +23,7 @@ from ..analysis import results as res
 from ..analysis.contact import event_rows
 from ..analysis.plotting import (amplitude_overlay, bifurcation_overlay, save_figure,
                                  save_sweep_plots)
-from ..analysis.sweep import omega_grid, run_sweep, sweep_grid
+from ..analysis.sweep import lyapunov_row, omega_grid, run_sweep, sweep_grid
 from ..analysis.targets import load_targets, residual_rows
 from ..core.config import load_config, resolve
 from ..core.errors import ConfigError
@@ -168,6 +168,32 @@ def _bands(rows, kind, direction):
             if e['kind'] == kind and e['direction'] == direction]
 
 
+def unsteady_mask(r):
+    """
+    Frequencies of a sweep whose response is chaotic or quasi-periodic.
+
+    From the Lyapunov regime labels where the sweep has them (``lyapunov=True``: a
+    response without a period that is a transient, still settling, does not count), else
+    from the period alone (no period up to ``period_max``).
+    """
+    extra = getattr(r, 'extra', None)
+    if extra and 'regime' in extra:
+        return np.isin(np.asarray(extra['regime']), ('chaotic', 'quasi_periodic'))
+    return np.asarray(r.stats['period']) == 0
+
+
+def chaotic_mask(r):
+    """Frequencies labelled chaotic (Lyapunov), else without a period (no labels)."""
+    extra = getattr(r, 'extra', None)
+    if extra and 'regime' in extra:
+        return np.asarray(extra['regime']) == 'chaotic'
+    return np.asarray(r.stats['period']) == 0
+
+
+def _labels(r):
+    return 'regime labels' if getattr(r, 'extra', None) else 'periods'
+
+
 def check_forward(fw):
     """Check the findings of section 3.1 (Fig. 22, Table 2) on the forward sweeps."""
     up, down = fw['up'], fw['down']
@@ -227,14 +253,16 @@ def check_forward(fw):
         '' if back_down else 'our deepest excursion does not pass lambda bar = -1: the '
         'response amplitude depends on the stiffness and TE harmonics, which are estimates '
         'here', basis='table2'))
-    aperiodic = np.round(np.concatenate([r.omega[r.stats['period'] == 0]
+    aperiodic = np.round(np.concatenate([r.omega[unsteady_mask(r)]
                                          for r in (up, down)]), 3).tolist()
     unsteady = [w for w, r in ((0.46, down), (0.51, up))
-                if _near(r.omega[r.stats['period'] == 0], w, 0.02)]
+                if _near(r.omega[unsteady_mask(r)], w, 0.02)]
     out.append(Finding(
         '3.1', 'Unsteady (chaotic or quasi-periodic) responses near the super-harmonic '
         'resonances, W ~ 0.46 (down) and 0.51 (up).',
-        f'frequencies with no period <= 32: {aperiodic or "none"}.',
+        ('frequencies labelled chaotic or quasi-periodic (Lyapunov exponent and regime '
+         f'rules): {aperiodic or "none"}.' if _labels(up) == 'regime labels' else
+         f'frequencies with no period <= 32: {aperiodic or "none"}.'),
         'agree' if len(unsteady) == 2 else ('partly' if unsteady else 'disagree'),
         '' if len(unsteady) == 2 else 'our super-harmonic resonances are weaker (estimated '
         'harmonics), and stay periodic'))
@@ -313,8 +341,10 @@ def check_damping(studies):
             for k, v in studies.items()}
     odd = {k: int(sum(np.count_nonzero(r.stats['period'] != 1) for r in v.values()))
            for k, v in studies.items()}
-    chaotic = {k: int(sum(np.count_nonzero(r.stats['period'] == 0) for r in v.values()))
+    chaotic = {k: int(sum(np.count_nonzero(chaotic_mask(r)) for r in v.values()))
                for k, v in studies.items()}
+    labelled = all(_labels(r) == 'regime labels' for v in studies.values()
+                   for r in v.values())
     keys = list(studies)
     depends = len(set(odd.values())) > 1
     # The whole statement: chaotic and subharmonic responses, changing with the damping.
@@ -322,7 +352,7 @@ def check_damping(studies):
         chaos_verdict, chaos_why = 'agree', ''
     elif any(odd.values()):
         chaos_verdict = 'partly'
-        chaos_why = ('no chaotic (aperiodic) response found' if not any(chaotic.values())
+        chaos_why = ('no chaotic response found' if not any(chaotic.values())
                      else 'no subharmonic response found' if all(
                          odd[k] == chaotic[k] for k in keys) else
                      'the same count at every damping')
@@ -350,10 +380,12 @@ def check_damping(studies):
                 'no backside contact even at zeta = 0.01 here' if back_verdict == 'not shown'
                 else ''),
         Finding('3.3', 'Chaotic and subharmonic responses may exist depending on damping.',
-                'frequencies not of period 1: ' + ', '.join(f'{k}: {v}' for k, v in
-                                                            odd.items()) + '; of them with '
-                'no period up to 32 (chaotic or quasi-periodic): ' + ', '.join(
-                    f'{k}: {v}' for k, v in chaotic.items()) + '.',
+                'frequencies not of period 1: '
+                + ', '.join(f'{k}: {v}' for k, v in odd.items())
+                + ('; of them labelled chaotic (a positive, converged Lyapunov exponent): '
+                   if labelled else
+                   '; of them with no period up to 32 (chaotic or quasi-periodic): ')
+                + ', '.join(f'{k}: {v}' for k, v in chaotic.items()) + '.',
                 chaos_verdict, chaos_why),
     ]
 
@@ -415,16 +447,25 @@ def regimes(model, settings, out_dir, omega=(0.2, 3.5, 0.01)):
         path = grid[grid < w] if direction == 'up' else grid[grid > w]
         omegas = np.append(path, w)
         _, solver = run_sweep(model, omegas, direction, settings, keep_solver=True)
+        start = (solver.y, solver.t, solver.phase_index)
         points, _, samples = solver.record(settings[2].record, samples=True)
         samples.samples_per_mesh = settings[1].samples_per_mesh
+        lyap = lyapunov_row(solver, samples, settings[1].samples_per_mesh, settings[2], start)
         row = res.save_single_run(Path(out_dir) / f'fig24_{label}', samples, points,
-                                  {'case': label, 'direction': direction})
-        ours = row['period']
-        verdict = 'agree' if ours == period_paper or (period_paper == 0 and ours == 0) else (
-            'disagree')
+                                  {'case': label, 'direction': direction, **lyap})
+        ours, regime = row['period'], lyap['regime']
+        if period_paper:
+            verdict = 'agree' if regime == 'periodic' and ours == period_paper else 'disagree'
+        elif label == 'IV':  # 'unsteady, probably chaotic'
+            verdict = ('agree' if regime == 'chaotic' else 'partly' if regime in (
+                'quasi_periodic', 'transient') else 'disagree')
+        else:  # 'non-periodic, complex Poincare map'
+            verdict = ('agree' if regime in ('chaotic', 'quasi_periodic') else 'partly'
+                       if regime == 'transient' else 'disagree')
         findings.append(Finding(
             '3.1 Fig. 24', f'Case {label}, W = {w} ({direction}): {paper}.',
-            f"period {ours or 'none up to 32'}; DTE {row['dte_min']:.3f} .. "
+            f"{regime}, period {ours or 'none up to 32'}, largest Lyapunov exponent "
+            f"{lyap['lyapunov']:.3g} per mesh period; DTE {row['dte_min']:.3f} .. "
             f"{row['dte_max']:.3f}, separation {row['frac_separation']:.0%}.", verdict,
             '' if verdict == 'agree' else 'the regime depends on the branch structure, '
             'which our estimated stiffness and TE change'))
@@ -520,7 +561,7 @@ def study_preset(preset, out_dir, workers=None, progress=False, omega=(0.2, 3.5,
     unique = {k: m for k, m in models.items()
               if k in ('forward', 'reverse') or m not in (models['forward'],)}
     done = sweep_grid(unique, omegas, ('up', 'down'), settings, workers=workers,
-                      progress=progress, executor=executor)
+                      progress=progress, lyapunov=True, executor=executor)
     for k, m in models.items():
         if k not in done:
             done[k] = done['forward']
