@@ -34,7 +34,7 @@ import numpy as np
 from . import dopri, leap, rk4
 from .dopri import MAX_DOPRI_STEPS
 from .events import MAX_LOCATE_ITERATIONS
-from .free import run_free
+from .free import run_free, run_free2
 from .law import (DOPRI_CAP, LOCATE_CAP, new_stats, NONFINITE, O_BRANCH, O_OUT, O_STATE, O_TAU, OK,
                   S_COUNT, S_GRAZING, S_MAX, S_MIN, S_SUM, S_SUMSQ, S_SWITCHES, S_TIME, X_BRANCH,
                   X_INDEX, X_STATE, X_TAU)
@@ -561,8 +561,9 @@ class GearSolver:
         fam = self._pack(omega, allow_zero=True).kernel_args
         x = self.x.copy()
         acc = self._new_stats()
-        phase, status = run_free(x, float(self.phase), self.phase0, n_samples, n_steps, h,
-                                 float(omega), *fam, out, acc)
+        kern = run_free2 if self.n == 2 else run_free
+        phase, status = kern(x, float(self.phase), self.phase0, n_samples, n_steps, h,
+                             float(omega), *fam, out, acc)
         self._check(x, status, acc, omega)
         self.x[:] = x
         return Samples.from_block(out, float(omega), self.labels), phase
