@@ -13,7 +13,7 @@ from .law import (bounds, branch_of, eval_output, eval_terms, HELD, indicator, i
                   inside, M_ENTRIES, M_HARM, M_N, M_NH, M_ROWS, M_START, M_TERMS, M_TOP,
                   new_workspace, NONFINITE, O_BRANCH, O_OUT, O_STATE,
                   O_TAU, OK, output_value, step_base, step_rows, TURN, V_END, V_HOLD, V_MID,
-                  V_POOL, V_RCOS, V_ROTC, V_ROTS, V_RSIN, V_START, X_BRANCH, X_STATE, X_TAU)
+                  V_RCOS, V_ROTC, V_ROTS, V_RSIN, V_START, X_BRANCH, X_STATE, X_TAU)
 from .rk4 import crossing_step
 from .steps import rk4_block, rk4_cols2
 
@@ -150,6 +150,31 @@ def run_free2(x, phase, phase0, n_samples, n_steps, h, w, coef, meta, out, acc):
     for j in range(top):
         vals[V_ROTC, j] = np.cos((j + 1.0) * 0.5 * w * h)
         vals[V_ROTS, j] = np.sin((j + 1.0) * 0.5 * w * h)
+    # Local copies: the term tables, the series' harmonics and the pool.
+    tc = np.empty(n_terms)
+    tpa = np.empty(n_terms, dtype=np.int64)
+    tqa = np.empty(n_terms, dtype=np.int64)
+    tea = np.empty(n_terms, dtype=np.int64)
+    for t in range(n_terms):
+        tc[t] = coef[crow, t]
+        tpa[t] = meta[tp + t]
+        tqa[t] = meta[tq + t]
+        tea[t] = meta[te + t]
+    pool = np.zeros(n_rows)
+    # The harmonics and the rotation; the series' coefficients by group, harmonic, then
+    # [cos of the four series, sin of the four series] (contiguous for the inner loop).
+    hc = np.zeros(max(top, 1))
+    hs = np.zeros(max(top, 1))
+    rotc = np.zeros(max(top, 1))
+    rots = np.zeros(max(top, 1))
+    for k in range(top):
+        rotc[k] = vals[V_ROTC, k]
+        rots[k] = vals[V_ROTS, k]
+    sco = np.zeros((n_rows // 4, max(top, 1), 8))
+    for p in range(n_rows):
+        for k in range(meta[nh + p]):
+            sco[p // 4, k, p % 4] = coef[p, 1 + k]
+            sco[p // 4, k, 4 + p % 4] = coef[p, 1 + width + k]
     two_pi = 2.0 * np.pi
     g0 = coef[g_row, 0]
     g1 = coef[g_row, 1]
@@ -164,17 +189,18 @@ def run_free2(x, phase, phase0, n_samples, n_steps, h, w, coef, meta, out, acc):
         if top > 0:
             c1 = np.cos(phase)
             s1 = np.sin(phase)
-            vals[V_RCOS, 0] = c1
-            vals[V_RSIN, 0] = s1
+            hc[0] = c1
+            hs[0] = s1
             for j in range(1, top):
-                vals[V_RCOS, j] = vals[V_RCOS, j - 1] * c1 - vals[V_RSIN, j - 1] * s1
-                vals[V_RSIN, j] = vals[V_RSIN, j - 1] * c1 + vals[V_RCOS, j - 1] * s1
+                hc[j] = hc[j - 1] * c1 - hs[j - 1] * s1
+                hs[j] = hs[j - 1] * c1 + hc[j - 1] * s1
         base = step_base(branch, n)
         s0, s2 = V_START, V_END
         restart = True
         for j in range(n_steps):
             # Passes: 0 the start (HELD, after a restart), 1 the midpoint, 2 the end (TURN).
             for ev in range(3):
+                turn = False
                 if ev == 0:
                     if not restart:
                         continue
@@ -185,39 +211,48 @@ def run_free2(x, phase, phase0, n_samples, n_steps, h, w, coef, meta, out, acc):
                         break
                     slot = V_MID if ev == 1 else s2
                     e1 = base + rows - 2 if ev == 1 else base + rows
-                    for k in range(top):
-                        c = vals[V_RCOS, k]
-                        s = vals[V_RSIN, k]
-                        vals[V_RCOS, k] = c * vals[V_ROTC, k] - s * vals[V_ROTS, k]
-                        vals[V_RSIN, k] = s * vals[V_ROTC, k] + c * vals[V_ROTS, k]
+                    turn = True
                 for p in range(0, n_rows, 4):
                     a0 = coef[p, 0]
                     a1 = coef[p + 1, 0]
                     a2 = coef[p + 2, 0]
                     a3 = coef[p + 3, 0]
-                    for k in range(meta[nh + p]):
-                        c = vals[V_RCOS, k]
-                        s = vals[V_RSIN, k]
-                        a0 += coef[p, 1 + k] * c + coef[p, 1 + width + k] * s
-                        a1 += coef[p + 1, 1 + k] * c + coef[p + 1, 1 + width + k] * s
-                        a2 += coef[p + 2, 1 + k] * c + coef[p + 2, 1 + width + k] * s
-                        a3 += coef[p + 3, 1 + k] * c + coef[p + 3, 1 + width + k] * s
-                    vals[V_POOL, p] = a0
-                    vals[V_POOL, p + 1] = a1
-                    vals[V_POOL, p + 2] = a2
-                    vals[V_POOL, p + 3] = a3
+                    g = p // 4
+                    if turn and p == 0:
+                        # The rotation fused into the first (longest) group's pass.
+                        for k in range(top):
+                            c = hc[k]
+                            s = hs[k]
+                            c, s = c * rotc[k] - s * rots[k], s * rotc[k] + c * rots[k]
+                            hc[k] = c
+                            hs[k] = s
+                            a0 += sco[g, k, 0] * c + sco[g, k, 4] * s
+                            a1 += sco[g, k, 1] * c + sco[g, k, 5] * s
+                            a2 += sco[g, k, 2] * c + sco[g, k, 6] * s
+                            a3 += sco[g, k, 3] * c + sco[g, k, 7] * s
+                    else:
+                        for k in range(meta[nh + p]):
+                            c = hc[k]
+                            s = hs[k]
+                            a0 += sco[g, k, 0] * c + sco[g, k, 4] * s
+                            a1 += sco[g, k, 1] * c + sco[g, k, 5] * s
+                            a2 += sco[g, k, 2] * c + sco[g, k, 6] * s
+                            a3 += sco[g, k, 3] * c + sco[g, k, 7] * s
+                    pool[p] = a0
+                    pool[p + 1] = a1
+                    pool[p + 2] = a2
+                    pool[p + 3] = a3
                 t0 = meta[start + base]
                 t1 = meta[start + e1]
                 if t1 > t0:
-                    e = meta[te + t0]
+                    e = tea[t0]
                     acc_e = 0.0
                     for t in range(t0, t1):
-                        if meta[te + t] != e:
+                        if tea[t] != e:
                             vals[slot, e] = acc_e
                             acc_e = 0.0
-                            e = meta[te + t]
-                        acc_e += (coef[crow, t] * vals[V_POOL, meta[tp + t]]
-                                  * vals[V_POOL, meta[tq + t]])
+                            e = tea[t]
+                        acc_e += tc[t] * pool[tpa[t]] * pool[tqa[t]]
                     vals[slot, e] = acc_e
             if restart:
                 if w == 0.0:
@@ -288,6 +323,9 @@ def run_free2(x, phase, phase0, n_samples, n_steps, h, w, coef, meta, out, acc):
             phase = phase0 + (phase - phase0) % two_pi
         y[0, 0] = x0
         y[1, 0] = x1
+        for k in range(top):
+            vals[V_RCOS, k] = hc[k]
+            vals[V_RSIN, k] = hs[k]
         obase = eval_output(0.0, branch, HELD, coef, meta, vals, V_HOLD)
         out[i, O_TAU] = tau0 + (i + 1) * n_steps * h
         out[i, O_BRANCH] = branch
