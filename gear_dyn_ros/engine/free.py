@@ -10,10 +10,10 @@ import numpy as np
 
 from .jit import kernel
 from .law import (bounds, branch_of, eval_output, eval_terms, HELD, indicator, indicator_rate,
-                  inside, M_ENTRIES, M_HARM, M_N, M_NH, M_ROWS, M_START, M_TERMS, M_TOP,
-                  new_workspace, NONFINITE, O_BRANCH, O_OUT, O_STATE,
-                  O_TAU, OK, output_value, step_base, step_rows, TURN, V_END, V_HOLD, V_MID,
-                  V_RCOS, V_ROTC, V_ROTS, V_RSIN, V_START, X_BRANCH, X_STATE, X_TAU)
+                  inside, M_BRANCHES, M_ENTRIES, M_HARM, M_N, M_NH, M_ROWS, M_START, M_TERMS,
+                  M_TOP, new_workspace, NONFINITE, O_BRANCH, O_OUT, O_STATE, O_TAU, OK,
+                  output_value, step_base, step_rows, TURN, V_END, V_HOLD, V_MID, V_RCOS,
+                  V_ROTC, V_ROTS, V_RSIN, V_START, X_BRANCH, X_STATE, X_TAU)
 from .rk4 import crossing_step
 from .steps import rk4_block, rk4_cols2
 
@@ -161,6 +161,29 @@ def run_free2(x, phase, phase0, n_samples, n_steps, h, w, coef, meta, out, acc):
         tqa[t] = meta[tq + t]
         tea[t] = meta[te + t]
     pool = np.zeros(n_rows)
+    # Per branch, the terms of the block's entries that vary with the phase (an entry
+    # whose terms all multiply constant series keeps its value from the restart on):
+    # live[k, :n_mid[k]] those of [A_k | b_k], live[k, :n_all[k]] with h and dh/dtau.
+    nb = meta[M_BRANCHES]
+    live = np.zeros((nb, max(n_terms, 1)), dtype=np.int64)
+    n_mid = np.zeros(nb, dtype=np.int64)
+    n_all = np.zeros(nb, dtype=np.int64)
+    for k in range(nb):
+        cnt = 0
+        for e in range(k * rows, (k + 1) * rows):
+            ta = meta[start + e]
+            tb = meta[start + e + 1]
+            varying = False
+            for t in range(ta, tb):
+                if meta[nh + tpa[t]] > 0 or meta[nh + tqa[t]] > 0:
+                    varying = True
+            if varying:
+                for t in range(ta, tb):
+                    live[k, cnt] = t
+                    cnt += 1
+            if e == (k + 1) * rows - 3:
+                n_mid[k] = cnt
+        n_all[k] = cnt
     # The harmonics and the rotation; the series' coefficients by group, harmonic, then
     # [cos of the four series, sin of the four series] (contiguous for the inner loop).
     hc = np.zeros(max(top, 1))
@@ -207,6 +230,13 @@ def run_free2(x, phase, phase0, n_samples, n_steps, h, w, coef, meta, out, acc):
                     slot = V_START
                     e1 = base + rows
                 else:
+                    if restart:
+                        # The restart's values in all three slots: the constant entries
+                        # keep them (at W = 0 every entry does).
+                        for r in range(base, base + rows):
+                            vals[V_MID, r] = vals[V_START, r]
+                            vals[V_END, r] = vals[V_START, r]
+                        restart = False
                     if w == 0.0:
                         break
                     slot = V_MID if ev == 1 else s2
@@ -242,24 +272,33 @@ def run_free2(x, phase, phase0, n_samples, n_steps, h, w, coef, meta, out, acc):
                     pool[p + 1] = a1
                     pool[p + 2] = a2
                     pool[p + 3] = a3
-                t0 = meta[start + base]
-                t1 = meta[start + e1]
-                if t1 > t0:
-                    e = tea[t0]
-                    acc_e = 0.0
-                    for t in range(t0, t1):
-                        if tea[t] != e:
-                            vals[slot, e] = acc_e
-                            acc_e = 0.0
-                            e = tea[t]
-                        acc_e += tc[t] * pool[tpa[t]] * pool[tqa[t]]
-                    vals[slot, e] = acc_e
-            if restart:
-                if w == 0.0:
-                    for r in range(base, base + rows):
-                        vals[V_MID, r] = vals[V_START, r]
-                        vals[V_END, r] = vals[V_START, r]
-                restart = False
+                if ev == 0:
+                    t0 = meta[start + base]
+                    t1 = meta[start + e1]
+                    if t1 > t0:
+                        e = tea[t0]
+                        acc_e = 0.0
+                        for t in range(t0, t1):
+                            if tea[t] != e:
+                                vals[slot, e] = acc_e
+                                acc_e = 0.0
+                                e = tea[t]
+                            acc_e += tc[t] * pool[tpa[t]] * pool[tqa[t]]
+                        vals[slot, e] = acc_e
+                else:
+                    # Only the varying entries (the constant ones hold from the restart).
+                    count = n_mid[branch] if ev == 1 else n_all[branch]
+                    if count > 0:
+                        e = tea[live[branch, 0]]
+                        acc_e = 0.0
+                        for r in range(count):
+                            t = live[branch, r]
+                            if tea[t] != e:
+                                vals[slot, e] = acc_e
+                                acc_e = 0.0
+                                e = tea[t]
+                            acc_e += tc[t] * pool[tpa[t]] * pool[tqa[t]]
+                        vals[slot, e] = acc_e
             # rk4_cols2 on the state column, in scalars.
             r = base
             a = 0.5 * h
