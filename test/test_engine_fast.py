@@ -4,6 +4,9 @@ The engine's fast paths against their references: same numbers, and code at its 
 - The n = 2 hot loop (:func:`gear_dyn_ros.engine.rk4.glide2`, state in registers) gives
   bit for bit what the general loop (:func:`~gear_dyn_ros.engine.rk4.glide`) gives, through
   a run with crossings, samples, Poincare points and statistics.
+- The n = 2 time-regime loop (:func:`gear_dyn_ros.engine.free.run_free2`, the coefficient
+  evaluation written out) gives bit for bit what :func:`~gear_dyn_ros.engine.free.run_free`
+  gives, at W > 0 and at W = 0, through crossings.
 - Whole mesh periods in one affine step (:mod:`gear_dyn_ros.engine.leap`) give the
   Poincare points of stepping to 1e-12 over sweeps of three models.
 - Its generated code, compiled as numba compiles any function (reference counting on),
@@ -21,7 +24,7 @@ import pytest
 from gear_dyn_ros.analysis.sweep import run_sweep
 from gear_dyn_ros.core.config import load_config
 from gear_dyn_ros.core.model import Dimensionless, dimensionless_model
-from gear_dyn_ros.engine import GearSolver, rk4
+from gear_dyn_ros.engine import free, GearSolver, rk4
 from gear_dyn_ros.engine.law import new_stats, O_STATE, X_STATE
 
 
@@ -58,6 +61,27 @@ def test_the_n2_loop_equals_the_general_loop_bit_for_bit(nasa, omega):
     if omega == 1.0:
         assert fast[4][5] > 0
     assert np.all(np.isfinite(fast[1][X_STATE:]))
+
+
+@pytest.mark.parametrize('omega', [1.0, 0.0])
+def test_the_n2_free_loop_equals_the_general_free_loop_bit_for_bit(nasa, omega):
+    solver = GearSolver(nasa, 1.0)
+    solver.leap = False
+    solver.skip(150)
+    fam = solver._pack(omega, allow_zero=True).kernel_args
+    runs = []
+    for kern in (free.run_free2, free.run_free):
+        x = solver.x.copy()
+        out = np.empty((96, O_STATE + 2))
+        acc = new_stats(3)
+        res = kern(x, float(solver.phase), solver.phase0, 96, 64, 2 * np.pi / (64 * 32),
+                   omega, *fam, out, acc)
+        runs.append((res, x, out, acc))
+    assert runs[0][0] == runs[1][0] and runs[0][0][1] == 0
+    for a, b in zip(runs[0][1:], runs[1][1:]):
+        assert np.array_equal(a, b)
+    # Both windows cross branches (so the crossing hand-over is covered).
+    assert np.unique(runs[0][2][:, 1]).size > 1
 
 
 def _refcounting(dispatcher, args):
