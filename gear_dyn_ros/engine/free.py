@@ -129,9 +129,12 @@ def run_free2(x, phase, phase0, n_samples, n_steps, h, w, coef, meta, out, acc):
     The coefficient evaluation of :func:`~gear_dyn_ros.engine.law.eval_terms` (rotation,
     series four at a time, terms) and the RK4 step of
     :func:`~gear_dyn_ros.engine.steps.rk4_cols2` are inlined into the step loop, and the
-    state is held in scalars: a kernel call per evaluation cost more than the evaluation's
-    sums (measured: this loop runs about twice as fast as :func:`run_free` with n = 2).
-    Crossings and the samples' outputs go through the shared kernels as there.
+    state is held in scalars; the rotation of the harmonics runs inside the first series
+    group's pass, and entries whose terms all multiply constant series are set once per
+    restart and skipped at the midpoint and end passes.  Measured (bench_parity, NASA):
+    1.5-1.65 times faster than :func:`run_free` with n = 2.  Crossings and the samples'
+    outputs go through the shared kernels as there; :func:`run_free` stays the reference
+    (the test ties the two bit for bit) and the loop for other state sizes.
     """
     n = 2
     g_row = meta[M_ROWS]
