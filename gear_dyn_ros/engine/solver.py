@@ -358,7 +358,9 @@ class GearSolver:
             self.status = 'failed'
             self.message = f'{what} at W = {float(omega)!r}, tau = {float(x[X_TAU])!r}'
             raise IntegrationError(self.message)
-        if status == NONFINITE or not np.all(np.isfinite(x)):
+        # math.isfinite per element: np.all(np.isfinite(x)) costs ~3 us, as much as a
+        # short kernel run, for the few numbers of a state vector.
+        if status == NONFINITE or not all(map(math.isfinite, x.tolist())):
             self.status = 'failed'
             self.message = f'state became non-finite at tau = {float(x[X_TAU])!r}'
             raise NonFiniteStateError(self.message)
