@@ -22,7 +22,8 @@ from concurrent.futures import as_completed, ProcessPoolExecutor
 import multiprocessing
 import os
 
-from .sweep import Progress, run_sweep
+from .progress import Progress
+from .sweep import run_sweep
 from ..core.errors import ConfigError
 
 KINDS = ('serial', 'processes', 'dask')
