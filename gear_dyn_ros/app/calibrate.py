@@ -48,7 +48,7 @@ import yaml
 
 from ..analysis import results as res
 from ..analysis.targets import cost, load_targets, prior_rows, residual_rows, RULES_VERSION
-from ..core.config import apply_overrides, load_yaml, MAX_HARMONICS, resolve, validate_config
+from ..core.config import apply_overrides, MAX_HARMONICS, read_raw, validate_config
 from ..core.errors import ConfigError, GearDynError
 from ..core.model import dimensionless_model
 from ..core.settings import flat_settings, split_settings
@@ -595,12 +595,7 @@ def build_problem(config, target_paths, vary, overrides=(), omega=None, refine=N
     """Return ``(Problem, raw config, source, [Targets])`` from the command's inputs."""
     from ..analysis.sweep import omega_grid
 
-    path = resolve(config)
-    try:
-        with open(path, 'rb') as fh:
-            raw = load_yaml(fh, str(path))
-    except OSError as exc:
-        raise ConfigError(f'{path}: cannot be read ({exc.strerror})') from None
+    path, raw = read_raw(config)
     raw = apply_overrides(raw, overrides)
     cfg = validate_config(copy.deepcopy(raw), str(path))
     targets = [load_targets(p) for p in target_paths]

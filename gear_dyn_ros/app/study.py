@@ -658,6 +658,10 @@ def write_summary(out, studies):
 
     head = ('| section | the paper | ' + ' | '.join(names) + ' |', '|---|---|'
             + '---|' * len(names))
+
+    def table(group):
+        return [f'| {r[0].section} | {r[0].paper} | ' + ' | '.join(cell(f) for f in r) + ' |'
+                for r in group]
     lines = ["# The paper's dynamic study on each preset", '',
              'Each preset was run through the whole study (its own report: '
              + ', '.join(f'[{n}]({n}/report.md)' for n in names) + '). `nasa_12_36` '
@@ -674,14 +678,12 @@ def write_summary(out, studies):
               'These check the model: the Fig. 24 regimes, the backlash study (Fig. 26), the '
               'damping study (Figs. 27-28), and for a preset calibrated to one table only '
               'the other motion.', '', *head]
-    lines += [f'| {r[0].section} | {r[0].paper} | ' + ' | '.join(cell(f) for f in r) + ' |'
-              for r in free]
+    lines += table(free)
     lines += ['', '## Findings on numbers a calibration was fitted to', '',
               'For a preset marked FITTED the calibration was fitted to these numbers '
               '(Table 2 forward, Table 3 reverse): agreement there is by construction, not a '
               'validation; for the other preset they are a check.', '', *head]
-    lines += [f'| {r[0].section} | {r[0].paper} | ' + ' | '.join(cell(f) for f in r) + ' |'
-              for r in fitted_any]
+    lines += table(fitted_any)
     path = Path(out) / 'report.md'
     path.write_text('\n'.join(lines) + '\n')
     return path

@@ -384,6 +384,20 @@ def resolve(name_or_path):
                       f'(presets: {presets})')
 
 
+def read_raw(name_or_path):
+    """
+    Return ``(path, raw)``: a gear-pair file (path or preset name) read, not yet validated.
+
+    The YAML limits of :func:`load_yaml` apply; an unreadable file raises ConfigError.
+    """
+    path = resolve(name_or_path)
+    try:
+        with open(path, 'rb') as fh:
+            return path, load_yaml(fh, str(path))
+    except OSError as exc:
+        raise ConfigError(f'{path}: cannot be read ({exc.strerror})') from None
+
+
 def load_config(name_or_path, overrides=()):
     """
     Load, override and validate a gear-pair file.
@@ -394,12 +408,7 @@ def load_config(name_or_path, overrides=()):
     overrides : iterable of ``'dotted.key=value'`` strings (value parsed as YAML) or of
         ``(key, value)`` pairs, applied before validation.
     """
-    path = resolve(name_or_path)
-    try:
-        with open(path, 'rb') as fh:
-            raw = load_yaml(fh, str(path))
-    except OSError as exc:
-        raise ConfigError(f'{path}: cannot be read ({exc.strerror})') from None
+    path, raw = read_raw(name_or_path)
     cfg = apply_overrides(raw, overrides)
     return validate_config(cfg, source=str(path))
 
